@@ -4,13 +4,15 @@
   `python -m mujoco.viewer`; worlds attach the body "car" once per robot (mrdiff/sim/worlds.py).
 
   Geometry (metres): wheelbase 0.30, track 0.23, wheel radius 0.055. The whole car fits in
-  the paper's bounding radius 0.254 m, and the "bumper" geom is exactly that circle: it is
-  the only part that touches walls and other cars, so a contact in physics means the
-  centres came within the same distance the metrics use. It is a sphere about the chassis
-  centre, so contacts between cars on the ground push horizontally through the chassis
-  centre; a thin disc above the centre let head-on cars tilt and ride over each other.
+  the paper's bounding radius 0.254 m, and two geoms are exactly that circle: the "bumper"
+  cylinder is the only part that touches walls, the massless "car_bumper" capsule the only
+  part that touches other cars, so a contact in physics means the centres came within the
+  same distance the metrics use. Cars meet capsule to capsule, centred on the chassis: two
+  bumper cylinders touch at a single point anywhere on their rims, which tipped head-on cars
+  up until they rode over or through each other.
 
-  Collision bits: ground and wheels use bit 1; bumpers and walls use bit 2; chassis none.
+  Collision bits: ground and wheels use bit 1; walls (contype 2) touch bumpers (conaffinity
+  2, contype 0, so bumpers never touch each other); car_bumpers use bit 3 (4); chassis none.
 
   Drive: one velocity servo per wheel (4WD, as the Leatherback), ctrlrange +-54.5 rad/s =
   3.0 m/s at the rim, torque capped at 0.3 N m a wheel (22 N in all, 7 m/s^2 on the 3 kg car,
@@ -44,8 +46,10 @@
       <freejoint name="root"/>
       <geom name="chassis" type="box" size="0.2 0.09 0.04" mass="2.5" contype="0"
             conaffinity="0" rgba="0.85 0.3 0.1 1"/>
-      <geom name="bumper" type="sphere" size="0.254" pos="0 0 0" mass="0.01"
-            contype="2" conaffinity="2" rgba="0.85 0.3 0.1 0.15"/>
+      <geom name="bumper" type="cylinder" size="0.254 0.04" pos="0 0 0.04" mass="0.01"
+            contype="0" conaffinity="2" rgba="0.85 0.3 0.1 0.15"/>
+      <geom name="car_bumper" type="capsule" size="0.254 0.04" pos="0 0 0" mass="0"
+            contype="4" conaffinity="4" rgba="0 0 0 0"/>
       <body name="steer_fl" pos="0.15 0.115 -0.02">
         <joint name="steer_fl" class="steer"/>
         <inertial pos="0 0 0" mass="0.05" diaginertia="1e-4 1e-4 1e-4"/>
