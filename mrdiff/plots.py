@@ -1,0 +1,113 @@
+"""Matplotlib figures of mazes and routes (Agg canvas, no pyplot state)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from mrdiff.maze import Maze
+
+__all__ = ["draw_maze", "plot_maze_route"]
+
+WALL_COLOUR = "0.55"
+ROUTE_COLOUR = "tab:blue"
+
+
+def draw_maze(ax: Axes, maze: Maze) -> None:
+    """Draw the maze's walls (grey rectangles, gid "wall") and arena boundary (gid "arena")."""
+    for x0, y0, x1, y1 in maze.walls:
+        ax.add_patch(
+            Rectangle(
+                (x0, y0),
+                x1 - x0,
+                y1 - y0,
+                facecolor=WALL_COLOUR,
+                edgecolor="0.3",
+                linewidth=0.8,
+                gid="wall",
+            )
+        )
+    ax0, ay0, ax1, ay1 = maze.arena
+    ax.add_patch(
+        Rectangle(
+            (ax0, ay0),
+            ax1 - ax0,
+            ay1 - ay0,
+            fill=False,
+            edgecolor="0.15",
+            linewidth=2.0,
+            gid="arena",
+        )
+    )
+    pad = 0.03 * max(ax1 - ax0, ay1 - ay0)
+    ax.set_xlim(ax0 - pad, ax1 + pad)
+    ax.set_ylim(ay0 - pad, ay1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def plot_maze_route(
+    maze: Maze,
+    start: np.ndarray,
+    goal: np.ndarray,
+    path: str | Path | None = None,
+    *,
+    resolution: float = 0.25,
+    clearance: float = 0.3,
+    dpi: int = 110,
+) -> Figure:
+    """The maze with the geodesic route from start (star) to goal (circle).
+
+    The title gives the route's geodesic length in metres. When `path` is given the figure
+    is also saved there (format from the suffix).
+    """
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    fig = Figure(figsize=(7, 7), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    draw_maze(ax, maze)
+    field = maze.geodesic(goal, resolution=resolution, clearance=clearance)
+    length = float(field.distance_at(start))
+    if np.isfinite(length):
+        line = np.vstack([start, field.route(start), goal])
+        ax.plot(
+            line[:, 0],
+            line[:, 1],
+            color=ROUTE_COLOUR,
+            linewidth=2.0,
+            gid="route",
+            label="geodesic route",
+        )
+        title = f"{maze.name}: geodesic route {length:.1f} m"
+    else:
+        title = f"{maze.name}: no route from start to goal"
+    ax.plot(
+        *start,
+        marker="*",
+        markersize=16,
+        color="tab:green",
+        linestyle="none",
+        gid="start",
+        label="start",
+    )
+    ax.plot(
+        *goal,
+        marker="o",
+        markersize=10,
+        color="tab:red",
+        linestyle="none",
+        gid="goal",
+        label="goal",
+    )
+    ax.set_title(title)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=9, frameon=False)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+    return fig

@@ -1,0 +1,97 @@
+"""Maze figures: the expected artists are there, and they save as PNG."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from mrdiff.maze import Maze, load_maze
+from mrdiff.plots import draw_maze, plot_maze_route
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def paper() -> Maze:
+    return load_maze("paper")
+
+
+def _patches(ax, gid: str) -> list:
+    return [p for p in ax.patches if p.get_gid() == gid]
+
+
+def _line(ax, gid: str):
+    lines = [line for line in ax.get_lines() if line.get_gid() == gid]
+    assert len(lines) == 1
+    return lines[0]
+
+
+def test_draw_maze_walls_boundary_and_aspect(paper):
+    fig = Figure()
+    ax = fig.add_subplot()
+    draw_maze(ax, paper)
+    walls = _patches(ax, "wall")
+    assert len(walls) == len(paper.walls)
+    assert len(ax.patches) == len(paper.walls) + 1  # plus the arena boundary
+    for patch, (x0, y0, x1, y1) in zip(walls, paper.walls, strict=True):
+        assert isinstance(patch, Rectangle) and patch.get_fill()
+        assert patch.get_xy() == pytest.approx((x0, y0))
+        assert patch.get_width() == pytest.approx(x1 - x0)
+        assert patch.get_height() == pytest.approx(y1 - y0)
+        r, g, b, _ = patch.get_facecolor()
+        assert r == g == b and 0.2 < r < 0.9  # grey
+    (arena,) = _patches(ax, "arena")
+    assert not arena.get_fill()
+    assert arena.get_xy() == pytest.approx((-15.0, -15.0))
+    assert (arena.get_width(), arena.get_height()) == pytest.approx((30.0, 30.0))
+    assert ax.get_aspect() == 1.0
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    assert x0 < -15 < 15 < x1 and y0 < -15 < 15 < y1
+
+
+def test_draw_maze_without_walls():
+    empty = Maze.from_yaml_text("name: empty\narena: [0, 0, 4, 2]\n")
+    fig = Figure()
+    ax = fig.add_subplot()
+    draw_maze(ax, empty)
+    assert _patches(ax, "wall") == []
+    assert len(_patches(ax, "arena")) == 1
+
+
+def test_plot_maze_route_artists_and_png(paper, tmp_path):
+    start, goal = np.array([-11.0, -11.0]), np.array([11.0, 11.0])
+    out = tmp_path / "route.png"
+    fig = plot_maze_route(paper, start, goal, path=out)
+    assert isinstance(fig, Figure)
+    (ax,) = fig.axes
+    assert len(_patches(ax, "wall")) == len(paper.walls)
+    route = _line(ax, "route")
+    xy = np.asarray(route.get_xydata())
+    assert np.linalg.norm(xy[0] - start) < 0.2 and np.linalg.norm(xy[-1] - goal) < 0.2
+    # The route is the geodesic one: it keeps its clearance from every wall.
+    assert (paper.sdf(xy[1:-1]) > 0.3).all()
+    assert _line(ax, "start").get_marker() == "*"
+    np.testing.assert_allclose(_line(ax, "start").get_xydata()[0], start)
+    assert _line(ax, "goal").get_marker() == "o"
+    np.testing.assert_allclose(_line(ax, "goal").get_xydata()[0], goal)
+    # The title gives the route length in metres.
+    length = float(paper.geodesic(goal).distance_at(start))
+    assert f"{length:.1f} m" in ax.get_title()
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    # The figure also saves on its own.
+    again = tmp_path / "again.png"
+    fig.savefig(again)
+    assert again.stat().st_size > 1000 and again.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_plot_maze_route_without_a_route(tmp_path):
+    split = Maze.from_yaml_text("name: split\narena: [0, 0, 10, 10]\nwalls:\n  - [4, 0, 6, 10]\n")
+    fig = plot_maze_route(split, (2.0, 5.0), (8.0, 5.0))
+    (ax,) = fig.axes
+    assert [line for line in ax.get_lines() if line.get_gid() == "route"] == []
+    assert "no route" in ax.get_title()
+    fig.savefig(tmp_path / "split.png")
+    assert (tmp_path / "split.png").read_bytes()[:8] == PNG_MAGIC
