@@ -30,7 +30,6 @@ Terminates for all agents on success; truncates after max_steps.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -39,6 +38,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from pettingzoo import ParallelEnv
 
+from mrdiff.envs.common import single_threaded, with_overrides
 from mrdiff.joint_state import block_dim, joint_state, joint_state_dim
 from mrdiff.sim.batch import BatchSim
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
@@ -57,6 +57,7 @@ class FormationConfig:
     """Everything that defines the formation task."""
 
     n_agents: int = 4
+    """Number of robots N."""
     offsets: tuple[tuple[float, float], ...] | None = None
     """Per-robot place relative to the centroid [(x, y)]; None: the paper's cross for 4
     robots, robots evenly on a 1.5 m circle otherwise."""
@@ -69,15 +70,23 @@ class FormationConfig:
     min_spawn_separation: float = 2 * ROBOT_RADIUS + 0.05
     """Spawned robot centres are at least this far apart (m)."""
     goal_radius: float = 0.5
+    """Success when every robot is this close to its own goal (m)."""
     max_steps: int = 200
+    """Step limit."""
     proximity_radius: float = 2 * ROBOT_RADIUS
     """Pairs closer than this are penalised: the paper's rho_agent = 0.508 m."""
     formation_weight: float = 0.05
+    """Penalty per metre of mean formation error."""
     progress_weight: float = 1.0
+    """Reward per metre drop of the mean distance to the robots' own goals."""
     proximity_weight: float = 0.5
+    """Penalty per pair of robots closer than proximity_radius."""
     step_cost: float = 0.01
+    """Reward subtracted every step."""
     success_bonus: float = 10.0
+    """Reward when every robot is at its goal."""
     sim: SimConfig = field(default_factory=SimConfig)
+    """Physics and control timing."""
 
     def __post_init__(self) -> None:
         if self.n_agents < 2:
@@ -106,14 +115,7 @@ class FormationConfig:
 
 
 def _config(config: FormationConfig | None, overrides: dict) -> FormationConfig:
-    config = config or FormationConfig()
-    accepted = {f.name for f in dataclasses.fields(FormationConfig)}
-    unknown = set(overrides) - accepted
-    if unknown:
-        raise ValueError(
-            f"unknown formation options {sorted(unknown)}; accepted: {sorted(accepted)}"
-        )
-    return dataclasses.replace(config, **overrides)
+    return with_overrides(FormationConfig, config, overrides, what="formation")
 
 
 def _rotate_pairs(blocks: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -290,8 +292,7 @@ class FormationEnv(ParallelEnv):
     metadata = {"name": "formation_v0", "render_modes": [], "is_parallelizable": True}
 
     def __init__(self, config: FormationConfig | None = None, render_mode=None, **overrides):
-        config = _config(config, overrides)
-        config = dataclasses.replace(config, sim=dataclasses.replace(config.sim, nthread=1))
+        config = single_threaded(_config(config, overrides))
         self._vec = FormationVecEnv(1, config)
         self.config = self._vec.config
         self.render_mode = render_mode

@@ -30,13 +30,13 @@ last observation in `info["final_obs"]` (mask `info["_final_obs"]`).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from mrdiff.envs.common import single_threaded, with_overrides
 from mrdiff.maze import Maze, load_maze
 from mrdiff.sim.batch import BatchSim
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
@@ -77,12 +77,17 @@ class MazeNavConfig:
     geodesic_resolution: float = 0.25
     """Cell size of the geodesic distance grid (m)."""
     progress_weight: float = 1.0
+    """Reward per metre of geodesic progress."""
     step_cost: float = 0.01
+    """Reward subtracted every step."""
     wall_weight: float = 0.1
+    """Penalty at zero clearance, falling linearly to 0 at wall_margin."""
     wall_margin: float = 0.45
     """Distance from a wall below which the proximity penalty starts (m)."""
     success_bonus: float = 10.0
+    """Reward on reaching the goal."""
     sim: SimConfig = field(default_factory=SimConfig)
+    """Physics and control timing."""
 
     def __post_init__(self) -> None:
         for name in ("n_rays", "max_steps", "goal_pool"):
@@ -102,12 +107,7 @@ class MazeNavConfig:
 
 
 def _config(config: MazeNavConfig | None, overrides: dict) -> MazeNavConfig:
-    config = config or MazeNavConfig()
-    accepted = {f.name for f in dataclasses.fields(MazeNavConfig)}
-    unknown = set(overrides) - accepted
-    if unknown:
-        raise ValueError(f"unknown MazeNav options {sorted(unknown)}; accepted: {sorted(accepted)}")
-    return dataclasses.replace(config, **overrides)
+    return with_overrides(MazeNavConfig, config, overrides, what="MazeNav")
 
 
 def _to_robot_frame(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -283,8 +283,7 @@ class MazeNavEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, config: MazeNavConfig | None = None, render_mode=None, **overrides):
-        config = _config(config, overrides)
-        config = dataclasses.replace(config, sim=dataclasses.replace(config.sim, nthread=1))
+        config = single_threaded(_config(config, overrides))
         self._vec = MazeNavVecEnv(1, config)
         self.config, self.maze = self._vec.config, self._vec.maze
         self.observation_space = self._vec.single_observation_space
