@@ -25,7 +25,8 @@ Box of `obs_dim` float32, all vectors in the robot frame:
 ## Episode end
 Terminates when the car centre is within goal_radius of the goal; truncates after
 max_steps steps. The vector env resets finished copies in the same step and reports the
-last observation in `info["final_obs"]` (mask `info["_final_obs"]`).
+last observation in `info["final_obs"]` and car state (x, y, yaw, vx, vy) in
+`info["final_state"]` (mask `info["_final_obs"]`).
 """
 
 from __future__ import annotations
@@ -241,6 +242,7 @@ class MazeNavVecEnv(VectorEnv):
             mask = terminated | truncated
             infos = {
                 "final_obs": obs.copy(),
+                "final_state": self.sim.states()[:, 0].copy(),
                 "_final_obs": mask,
                 "episode_return": self._return.copy(),
                 "episode_length": self._steps.copy(),

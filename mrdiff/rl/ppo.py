@@ -1,0 +1,288 @@
+"""One PPO core for PPO and MAPPO (clipped surrogate, GAE), CleanRL-style.
+
+The core trains on *rows*: a row is one acting agent in one env copy. A single-agent env
+has one row per copy and its critic sees the observation; a multi-agent env has one row
+per (copy, agent), the actor sees the agent's local observation and the critic the joint
+state. Envs are adapted to `RowEnv`; nothing here knows which one it trains.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["PPOConfig", "ActorCritic", "RowEnv", "RowStep", "gae", "train_ppo", "LogFn"]
+
+LogFn = Callable[[int, dict], None]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters; defaults suit the maze car on 2 CPU cores."""
+
+    total_steps: int = 1_000_000
+    """Env rows stepped in all (copies x agents x steps)."""
+    num_steps: int = 64
+    """Steps per row between updates."""
+    learning_rate: float = 1e-3
+    anneal_lr: bool = True
+    """Decay the learning rate linearly to 0 over training."""
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    update_epochs: int = 4
+    num_minibatches: int = 4
+    clip_coef: float = 0.2
+    """PPO's epsilon: the ratio is clipped to [1 - eps, 1 + eps]."""
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    hidden: int = 128
+    """Width of the two hidden layers of actor and critic."""
+    init_log_std: float = -0.5
+    """Initial log standard deviation of the Gaussian policy."""
+    seed: int = 0
+    torch_threads: int = 1
+    """Threads for torch; the simulator's thread pool uses the cores meanwhile."""
+
+    def __post_init__(self) -> None:
+        for name in ("total_steps", "num_steps", "update_epochs", "num_minibatches", "hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if self.learning_rate <= 0 or self.clip_coef <= 0:
+            raise ValueError("learning_rate and clip_coef must be positive")
+
+
+def _mlp(n_in: int, n_out: int, hidden: int, out_gain: float) -> nn.Sequential:
+    layers = [nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()]
+    layers.append(nn.Linear(hidden, n_out))
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            nn.init.orthogonal_(layer.weight, np.sqrt(2))
+            nn.init.zeros_(layer.bias)
+    nn.init.orthogonal_(layers[-1].weight, out_gain)
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """Gaussian actor on observations [B, obs_dim]; critic on its own input [B, critic_dim]."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        critic_dim: int,
+        act_dim: int,
+        *,
+        hidden: int = 128,
+        init_log_std: float = -0.5,
+    ):
+        super().__init__()
+        self.obs_dim, self.critic_dim, self.act_dim = obs_dim, critic_dim, act_dim
+        self.actor_mean = _mlp(obs_dim, act_dim, hidden, out_gain=0.01)
+        self.actor_log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+        self.critic = _mlp(critic_dim, 1, hidden, out_gain=1.0)
+
+    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(critic_obs).squeeze(-1)
+
+    def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
+        mean = self.actor_mean(obs)
+        return torch.distributions.Normal(mean, self.actor_log_std.exp().expand_as(mean))
+
+    def act(self, obs: torch.Tensor, *, deterministic: bool = False) -> torch.Tensor:
+        dist = self.distribution(obs)
+        return dist.mean if deterministic else dist.sample()
+
+
+@dataclass
+class RowStep:
+    """What a RowEnv returns for one step; arrays over rows [B, ...]."""
+
+    obs: np.ndarray
+    critic_obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    final_critic_obs: np.ndarray
+    """Critic input of the state each row's episode ended in (rows that did not end: any)."""
+    episodes: list[dict]
+    """One dict per finished episode: at least return, length, success."""
+
+
+class RowEnv(Protocol):
+    num_rows: int
+    obs_dim: int
+    critic_dim: int
+    act_dim: int
+
+    def reset(self, seed: int) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def step(self, actions: np.ndarray) -> RowStep: ...
+
+
+def gae(
+    rewards: np.ndarray,
+    values: np.ndarray,
+    next_values: np.ndarray,
+    terminated: np.ndarray,
+    done: np.ndarray,
+    gamma: float,
+    lam: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Generalised advantage estimates and returns, arrays [T, B].
+
+    next_values[t] is the value of the state after step t: of the final state where the
+    episode was truncated (the bootstrap), ignored where it terminated. done = terminated
+    or truncated cuts the recursion at episode ends:
+        delta_t = r_t + gamma (1 - terminated_t) V(s_t+1) - V(s_t)
+        A_t = delta_t + gamma lam (1 - done_t) A_t+1
+    """
+    advantages = np.zeros_like(rewards, dtype=np.float64)
+    last = np.zeros(rewards.shape[1:], dtype=np.float64)
+    for t in reversed(range(len(rewards))):
+        delta = rewards[t] + gamma * (1.0 - terminated[t]) * next_values[t] - values[t]
+        last = delta + gamma * lam * (1.0 - done[t]) * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+def train_ppo(
+    env: RowEnv,
+    config: PPOConfig,
+    log: LogFn | None = None,
+    agent: ActorCritic | None = None,
+) -> tuple[ActorCritic, dict]:
+    """Train an ActorCritic on env; returns it and a summary dict.
+
+    log(step, metrics) receives, after every update, the losses, the rolling success rate
+    over the last 50 episodes ("rolling_success") and the mean episode return.
+    """
+    torch.manual_seed(config.seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.torch_threads)
+    try:
+        return _train(env, config, log or (lambda step, metrics: None), agent)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
+    agent = agent or ActorCritic(
+        env.obs_dim, env.critic_dim, env.act_dim, hidden=cfg.hidden, init_log_std=cfg.init_log_std
+    )
+    optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    T, B = cfg.num_steps, env.num_rows
+    batch_size = T * B
+    minibatch_size = max(1, batch_size // cfg.num_minibatches)
+    num_updates = max(1, cfg.total_steps // batch_size)
+
+    b_obs = torch.zeros((T, B, env.obs_dim))
+    b_critic = torch.zeros((T, B, env.critic_dim))
+    b_actions = torch.zeros((T, B, env.act_dim))
+    b_logprobs = torch.zeros((T, B))
+    rewards, values, next_values = (np.zeros((T, B)) for _ in range(3))
+    terminated, done = np.zeros((T, B)), np.zeros((T, B))
+
+    obs, critic_obs = (torch.as_tensor(x, dtype=torch.float32) for x in env.reset(cfg.seed))
+    recent = deque(maxlen=50)
+    returns_window = deque(maxlen=50)
+    global_step, start = 0, time.perf_counter()
+    history = {"rolling_success": [], "step": []}
+
+    for update in range(num_updates):
+        if cfg.anneal_lr:
+            optimizer.param_groups[0]["lr"] = cfg.learning_rate * (1.0 - update / num_updates)
+        # 1. Roll out T steps of every row with the current policy.
+        for t in range(T):
+            with torch.no_grad():
+                dist = agent.distribution(obs)
+                action = dist.sample()
+                b_logprobs[t] = dist.log_prob(action).sum(-1)
+                values[t] = agent.value(critic_obs).numpy()
+            b_obs[t], b_critic[t], b_actions[t] = obs, critic_obs, action
+            step = env.step(action.numpy())
+            global_step += B
+            rewards[t], terminated[t] = step.reward, step.terminated
+            done[t] = step.terminated | step.truncated
+            obs = torch.as_tensor(step.obs, dtype=torch.float32)
+            critic_obs = torch.as_tensor(step.critic_obs, dtype=torch.float32)
+            with torch.no_grad():
+                next_values[t] = agent.value(critic_obs).numpy()
+                if step.truncated.any():  # 2. bootstrap from the state the episode ended in
+                    final = torch.as_tensor(step.final_critic_obs, dtype=torch.float32)
+                    cut = np.flatnonzero(step.truncated)
+                    next_values[t, cut] = agent.value(final[cut]).numpy()
+            for episode in step.episodes:
+                recent.append(float(episode["success"]))
+                returns_window.append(float(episode["return"]))
+
+        # 3. Advantages by GAE, then minibatch epochs of the clipped objective.
+        advantages, returns = gae(
+            rewards, values, next_values, terminated, done, cfg.gamma, cfg.gae_lambda
+        )
+        f_obs, f_critic = b_obs.reshape(batch_size, -1), b_critic.reshape(batch_size, -1)
+        f_actions, f_logprobs = b_actions.reshape(batch_size, -1), b_logprobs.reshape(-1)
+        f_adv = torch.as_tensor(advantages.reshape(-1), dtype=torch.float32)
+        f_returns = torch.as_tensor(returns.reshape(-1), dtype=torch.float32)
+        clipfracs, approx_kl = [], torch.tensor(0.0)
+        for _epoch in range(cfg.update_epochs):
+            order = torch.randperm(batch_size)
+            for begin in range(0, batch_size, minibatch_size):
+                mb = order[begin : begin + minibatch_size]
+                dist = agent.distribution(f_obs[mb])
+                logratio = dist.log_prob(f_actions[mb]).sum(-1) - f_logprobs[mb]
+                ratio = logratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - logratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
+                mb_adv = f_adv[mb]
+                if cfg.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(
+                    -mb_adv * ratio,
+                    -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef),
+                ).mean()
+                v_loss = 0.5 * (agent.value(f_critic[mb]) - f_returns[mb]).square().mean()
+                entropy = dist.entropy().sum(-1).mean()
+                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+                optimizer.step()
+
+        variance = np.var(returns)
+        explained = np.nan if variance == 0 else 1 - np.var(returns - values) / variance
+        metrics = {
+            "rolling_success": float(np.mean(recent)) if recent else 0.0,
+            "episode_return": float(np.mean(returns_window)) if returns_window else 0.0,
+            "policy_loss": pg_loss.item(),
+            "value_loss": v_loss.item(),
+            "entropy": entropy.item(),
+            "approx_kl": approx_kl.item(),
+            "clipfrac": float(np.mean(clipfracs)),
+            "explained_variance": float(explained),
+            "learning_rate": optimizer.param_groups[0]["lr"],
+            "steps_per_second": global_step / (time.perf_counter() - start),
+        }
+        history["rolling_success"].append(metrics["rolling_success"])
+        history["step"].append(global_step)
+        log(global_step, metrics)
+
+    summary = {
+        "global_step": global_step,
+        "wall_seconds": time.perf_counter() - start,
+        "config": asdict(cfg),
+        **history,
+    }
+    return agent, summary
