@@ -12,7 +12,13 @@ from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze
 
-__all__ = ["draw_maze", "plot_maze_route"]
+__all__ = [
+    "draw_maze",
+    "plot_maze_route",
+    "plot_curve",
+    "plot_coverage",
+    "plot_histogram",
+]
 
 WALL_COLOUR = "0.55"
 ROUTE_COLOUR = "tab:blue"
@@ -110,4 +116,57 @@ def plot_maze_route(
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=dpi)
+    return fig
+
+
+def _figure(size=(6, 4), dpi: int = 110) -> tuple[Figure, Axes]:
+    fig = Figure(figsize=size, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
+
+
+def plot_curve(
+    steps, values, *, title: str, ylabel: str, xlabel: str = "env steps", ylim=None
+) -> Figure:
+    """One training curve (e.g. the rolling success rate, window 50 episodes)."""
+    fig, ax = _figure()
+    ax.plot(np.asarray(steps), np.asarray(values), color=ROUTE_COLOUR, linewidth=1.8)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_coverage(maze: Maze, x: np.ndarray, y: np.ndarray, *, cell: float = 0.5) -> Figure:
+    """Heatmap of visited positions over the maze (log counts per cell), walls on top."""
+    fig, ax = _figure(size=(7, 6.2))
+    x0, y0, x1, y1 = maze.arena
+    bins = [np.arange(x0, x1 + cell, cell), np.arange(y0, y1 + cell, cell)]
+    counts, _, _ = np.histogram2d(np.asarray(x), np.asarray(y), bins=bins)
+    image = ax.imshow(
+        np.log1p(counts.T),
+        origin="lower",
+        extent=(x0, x1, y0, y1),
+        cmap="viridis",
+        interpolation="nearest",
+    )
+    draw_maze(ax, maze)
+    fig.colorbar(image, ax=ax, label="log(1 + states per cell)", shrink=0.85)
+    ax.set_title(f"coverage of {len(np.asarray(x)):,} states")
+    fig.tight_layout()
+    return fig
+
+
+def plot_histogram(values: np.ndarray, *, title: str, xlabel: str, bins: int = 30) -> Figure:
+    """Histogram of one quantity (e.g. geodesic route lengths)."""
+    fig, ax = _figure()
+    ax.hist(np.asarray(values), bins=bins, color=ROUTE_COLOUR, alpha=0.85)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("count")
+    fig.tight_layout()
     return fig
