@@ -1,0 +1,28 @@
+"""Shared fixtures: an isolated mrdiff home with a real MLflow sqlite store."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def _mlflow_template_db(tmp_path_factory) -> Path:
+    """An empty MLflow database with its tables created once (~1.5 s of migrations)."""
+    from mlflow import MlflowClient
+
+    db = tmp_path_factory.mktemp("mlflow-template") / "mlflow.db"
+    MlflowClient(tracking_uri=f"sqlite:///{db}").search_experiments()
+    return db
+
+
+@pytest.fixture
+def mrdiff_home(tmp_path, monkeypatch, _mlflow_template_db) -> Path:
+    """``MRDIFF_HOME`` in tmp_path with a fresh MLflow sqlite store; returns the home."""
+    home = tmp_path / "mrdiff-home"
+    home.mkdir()
+    shutil.copy(_mlflow_template_db, home / "mlflow.db")
+    monkeypatch.setenv("MRDIFF_HOME", str(home))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{home / 'mlflow.db'}")
+    monkeypatch.setenv("DAGSTER_HOME", str(home / "dagster"))
+    return home
