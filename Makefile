@@ -4,7 +4,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint run bench
+# Local state (DESIGN section 4): the Dagster instance and the MLflow store live here.
+export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
+export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
+MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}
+
+.PHONY: install test lint run smoke ui bench
 
 # The CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -23,10 +28,26 @@ lint: install
 test: lint
 	$(PY) -m pytest -q
 
-# The pipeline holds no assets yet: this loads and validates the Dagster code location.
-# Once the assets land it materialises every asset with the paper profile.
+# The main job: every asset with the paper profile, then the summary of what it made.
 run: install
-	$(VENV)/bin/dagster definitions validate -m pipeline
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	$(VENV)/bin/dagster asset materialize -m pipeline --select '*' -c configs/paper.yaml
+	$(PY) -m pipeline.summary
+
+# The same with the smoke profile (a couple of minutes).
+smoke: install
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	$(VENV)/bin/dagster asset materialize -m pipeline --select '*' -c configs/smoke.yaml
+	$(PY) -m pipeline.summary
+
+# Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
+ui: install
+	mkdir -p $(DAGSTER_HOME) $(MRDIFF_HOME)/mlartifacts && touch $(DAGSTER_HOME)/dagster.yaml
+	trap 'kill 0' EXIT; \
+	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri "$(MLFLOW_URI)" \
+		--default-artifact-root "file://$(MRDIFF_HOME)/mlartifacts" & \
+	$(VENV)/bin/dagster dev -m pipeline -h 127.0.0.1 -p 3000
 
 bench: install
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/ppo_reference.py

@@ -1,10 +1,25 @@
-"""Definitions of the mrdiff code location.
+"""Definitions of the mrdiff code location: the assets, their checks and resources.
 
-The stages (single_agent_policy, trajectories, diffusion_checkpoint, mappo_critic,
-guided_plans, metric_table) are added here as their assets land; until then the code
-location loads and holds no assets.
+Asset values live in the versioned store (pipeline/storage.py); every materialisation
+opens one MLflow run (pipeline/tracking.py) and is cached by its inputs (pipeline/stage.py).
 """
 
 import dagster as dg
 
-defs = dg.Definitions(assets=[])
+from pipeline.assets.single_agent import (
+    policy_held_out_success,
+    single_agent_policy,
+    trajectories,
+    trajectories_valid,
+)
+from pipeline.storage import VersionedIOManager
+from pipeline.tracking import MlflowTracking
+
+defs = dg.Definitions(
+    assets=[single_agent_policy, trajectories],
+    asset_checks=[policy_held_out_success, trajectories_valid],
+    resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
+    # Every stage already uses both cores of the target machine (simulator thread pool,
+    # torch), and a step process costs ~5 s of imports: run the steps in one process.
+    executor=dg.in_process_executor,
+)

@@ -1,0 +1,13 @@
+# The smoke profile: the whole pipeline in a couple of minutes, same code paths.
+ops:
+  single_agent_policy:
+    config:
+      total_steps: 150000
+      eval_pairs: 50
+  single_agent_policy_held_out_success:   # asset check
+    config:
+      min_success: 0.5
+  trajectories:
+    config:
+      n_trajectories: 128
+      batch: 128

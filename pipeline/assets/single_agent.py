@@ -1,0 +1,185 @@
+"""Stage 1 and 2: the single-agent PPO policy in the maze and its trajectory dataset."""
+
+import dagster as dg
+import numpy as np
+from pydantic import Field
+
+from mrdiff.data import TrajectoryConfig, collect_trajectories, trajectory_problems
+from mrdiff.envs.maze_nav import MazeNavConfig
+from mrdiff.maze import load_maze
+from mrdiff.plots import plot_coverage, plot_curve, plot_histogram
+from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
+from mrdiff.rl.ppo import PPOConfig
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import load_upstream
+from pipeline.tracking import MlflowTracking
+
+GROUP = "single_agent"
+
+
+class PolicyConfig(dg.Config):
+    """single_agent_policy: PPO in the maze; defaults are the paper profile."""
+
+    maze: str = Field("paper", description="Shipped maze name or path of a maze YAML file.")
+    total_steps: int = Field(400_000, description="PPO env steps in all.")
+    num_envs: int = Field(64, description="Env copies stepped together.")
+    num_steps: int = Field(64, description="Steps per copy between PPO updates.")
+    learning_rate: float = Field(1e-3, description="Adam learning rate (annealed to 0).")
+    hidden: int = Field(128, description="Hidden width of actor and critic.")
+    seed: int = Field(0, description="Seed of the networks and the training episodes.")
+    eval_pairs: int = Field(200, description="Held-out start/goal pairs for the success rate.")
+    eval_seed: int = Field(20_240, description="Seed of the held-out pairs.")
+
+    def to_library(self) -> MazePolicyConfig:
+        return MazePolicyConfig(
+            env=MazeNavConfig(maze=self.maze),
+            ppo=PPOConfig(
+                total_steps=self.total_steps,
+                num_steps=self.num_steps,
+                learning_rate=self.learning_rate,
+                hidden=self.hidden,
+                seed=self.seed,
+            ),
+            num_envs=self.num_envs,
+            eval_pairs=self.eval_pairs,
+            eval_seed=self.eval_seed,
+        )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"pytorch", "mlflow"},
+    description="PPO policy of one car in the maze (state dict + config), with its held-out "
+    "success rate and the rolling success curve (window 50 episodes).",
+)
+def single_agent_policy(
+    context: dg.AssetExecutionContext, config: PolicyConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.to_library()
+
+    def compute(log):
+        stored = train_maze_policy(library_config, log)
+        curve = stored["curve"]
+        figure = plot_curve(
+            curve["step"],
+            curve["rolling_success"],
+            ylim=(0, 1.02),
+            ylabel="success rate",
+            title="rolling success rate (window 50 episodes)",
+        )
+        return StageResult(
+            value=stored,
+            metadata={
+                "held_out_success": stored["held_out_success"],
+                "held_out_mean_length": stored["held_out_mean_length"],
+                "final_rolling_success": curve["rolling_success"][-1],
+                "train_seconds": stored["wall_seconds"],
+                "env_steps": curve["step"][-1],
+            },
+            figures={"rolling_success": figure},
+        )
+
+    return materialize(context, mlflow, config=library_config, compute=compute)
+
+
+class TrajectoriesConfig(dg.Config):
+    """trajectories: rollouts of the policy; defaults are the paper profile."""
+
+    n_trajectories: int = Field(2_800, description="Successful trajectories to keep.")
+    horizon: int = Field(176, description="States per trajectory, H.")
+    batch: int = Field(256, description="Episodes rolled out together.")
+    corner_share: float = Field(
+        0.25, description="Share of episodes between the lower-left and upper-right rooms."
+    )
+    stochastic: bool = Field(True, description="Sample actions (diverse data) or take the mean.")
+    max_failure_share: float = Field(0.5, description="Stop with an error above this.")
+    seed: int = Field(0, description="Seed of the start/goal pairs and the actions.")
+
+    def to_library(self) -> TrajectoryConfig:
+        return TrajectoryConfig(
+            n_trajectories=self.n_trajectories,
+            horizon=self.horizon,
+            batch=self.batch,
+            corner_share=self.corner_share,
+            stochastic=self.stochastic,
+            max_failure_share=self.max_failure_share,
+            seed=self.seed,
+        )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"parquet", "mlflow"},
+    deps=[single_agent_policy],
+    description="Trajectories of the policy: long-format parquet, one row per trajectory "
+    "and timestep (DESIGN section 3), H rows each, ending at the goal.",
+)
+def trajectories(
+    context: dg.AssetExecutionContext, config: TrajectoriesConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.to_library()
+
+    def compute(log):
+        policy = load_upstream(context, "single_agent_policy")
+        table, stats = collect_trajectories(policy, library_config, log)
+        maze = load_maze(config_from_dict(policy["config"]).env.maze)
+        routes = stats.pop("route_lengths")
+        return StageResult(
+            value=table,
+            metadata={
+                **stats,
+                "rows": len(table),
+                "horizon": library_config.horizon,
+                "route_length_m_median": float(np.median(routes)),
+                "route_length_m_max": float(np.max(routes)),
+            },
+            figures={
+                "coverage": plot_coverage(maze, table.x.to_numpy(), table.y.to_numpy()),
+                "route_lengths": plot_histogram(
+                    routes, title="geodesic route length of the kept episodes", xlabel="m"
+                ),
+            },
+        )
+
+    return materialize(context, mlflow, config=library_config, compute=compute)
+
+
+class PolicyCheckConfig(dg.Config):
+    min_success: float = Field(0.9, description="Held-out success rate the policy must reach.")
+
+
+@dg.asset_check(asset=single_agent_policy, blocking=True, name="held_out_success")
+def policy_held_out_success(
+    config: PolicyCheckConfig, single_agent_policy: dict
+) -> dg.AssetCheckResult:
+    """The policy reaches the goal on at least min_success of the held-out pairs."""
+    success = float(single_agent_policy["held_out_success"])
+    return dg.AssetCheckResult(
+        passed=success >= config.min_success,
+        metadata={"held_out_success": success, "min_success": config.min_success},
+    )
+
+
+@dg.asset_check(
+    asset=trajectories,
+    blocking=True,
+    name="valid_trajectories",
+    additional_ins={"policy": dg.AssetIn("single_agent_policy")},
+)
+def trajectories_valid(trajectories, policy: dict) -> dg.AssetCheckResult:
+    """Schema, H rows each, no NaN, inside the arena, no state in a wall, last state at goal."""
+    env = config_from_dict(policy["config"]).env
+    horizon = int(trajectories.t.max()) + 1
+    problems = trajectory_problems(
+        trajectories, env.maze, horizon=horizon, goal_radius=env.goal_radius
+    )
+    return dg.AssetCheckResult(
+        passed=not problems,
+        metadata={
+            "problems": "\n".join(problems) or "none",
+            "horizon": horizon,
+            "trajectories": int(trajectories.traj_id.nunique()),
+        },
+    )
