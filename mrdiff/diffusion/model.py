@@ -1,0 +1,313 @@
+"""Trajectory diffusion: normaliser, epsilon loss with inpainting, DDPM/DDIM samplers, training.
+
+A trajectory is [horizon, state] with state = `columns` of the trajectory table (default
+x, y, vx, vy). The condition c = (start, goal) positions is given to the network and
+inpainted: the start state (position, at rest) at t = 0 and the goal position at t = H-1
+are written into the sample before the first step and after every step (Algorithm 1).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+import torch
+
+from mrdiff.diffusion.schedule import NoiseSchedule, ScheduleKind
+from mrdiff.diffusion.unet import TemporalUnet, check_horizon
+
+__all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
+
+Guide = Callable[[torch.Tensor, int], torch.Tensor]
+"""guide(x_t, t) -> lambda * grad log-value w.r.t. x_t (normalised space), shaped like x_t."""
+
+_VELOCITY = ("vx", "vy")
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    """The diffusion_checkpoint stage; defaults are the paper profile."""
+
+    n_steps: int = 256
+    """Denoising steps T (the paper's 256)."""
+    schedule: ScheduleKind = "cosine"
+    columns: tuple[str, ...] = ("x", "y", "vx", "vy")
+    """Trajectory-table columns the model generates; x and y must come first."""
+    dim: int = 32
+    """Channels of the U-Net's first level."""
+    dim_mults: tuple[int, ...] = (1, 2, 4)
+    """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
+    kernel: int = 5
+    epochs: int = 40
+    """Passes over the data set (the paper's 40)."""
+    batch_size: int = 32
+    learning_rate: float = 2e-4
+    ema_decay: float = 0.995
+    """Decay of the weight average used for sampling."""
+    clip_x0: float | None = 1.0
+    """Clip the predicted clean trajectory to this range in normalised units (None: off)."""
+    seed: int = 0
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.schedule not in ("linear", "cosine"):
+            raise ValueError(f"schedule must be 'linear' or 'cosine', got {self.schedule!r}")
+        if tuple(self.columns[:2]) != ("x", "y"):
+            raise ValueError(f"columns must start with 'x', 'y', got {self.columns}")
+        for name in ("n_steps", "dim", "epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+
+
+class TrajectoryDiffusion:
+    """A trained (or training) epsilon-model with its schedule and min-max normaliser."""
+
+    def __init__(
+        self, config: DiffusionConfig, horizon: int, low: torch.Tensor, high: torch.Tensor
+    ):
+        check_horizon(horizon, config.dim_mults)
+        self.config, self.horizon = config, horizon
+        self.state_dim = len(config.columns)
+        self.low, self.high = low.float(), high.float()
+        self.schedule = NoiseSchedule(config.n_steps, config.schedule)
+        self.model = TemporalUnet(
+            horizon=horizon,
+            state_dim=self.state_dim,
+            cond_dim=4,
+            dim=config.dim,
+            dim_mults=config.dim_mults,
+            kernel=config.kernel,
+        )
+        self._velocity = [i for i, c in enumerate(config.columns) if c in _VELOCITY]
+
+    # --- normalisation and conditioning ----------------------------------------------
+
+    def normalise(self, x: torch.Tensor) -> torch.Tensor:
+        """Physical [..., state] -> [-1, 1] per dimension."""
+        return 2 * (x - self.low) / (self.high - self.low) - 1
+
+    def unnormalise(self, x: torch.Tensor) -> torch.Tensor:
+        return (x + 1) / 2 * (self.high - self.low) + self.low
+
+    def condition(self, starts: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """Normalised c = (start, goal) [B, 4] from positions [B, 2] each."""
+        lo, hi = self.low[:2], self.high[:2]
+        scale = lambda p: 2 * (p - lo) / (hi - lo) - 1  # noqa: E731
+        return torch.cat([scale(starts), scale(goals)], dim=-1)
+
+    def inpaint(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Write start (position, zero velocity) at t = 0 and goal position at t = H-1."""
+        x = x.clone()
+        x[:, 0, :2] = cond[:, :2]
+        x[:, -1, :2] = cond[:, 2:]
+        zero_velocity = self.normalise(torch.zeros(self.state_dim))[self._velocity]
+        x[:, 0, self._velocity] = zero_velocity
+        return x
+
+    def _free_mask(self) -> torch.Tensor:
+        """1 where the model generates, 0 where inpainting fixes the value [H, state]."""
+        mask = torch.ones(self.horizon, self.state_dim)
+        mask[0, :2] = mask[-1, :2] = 0
+        mask[0, self._velocity] = 0
+        return mask
+
+    # --- training ----------------------------------------------------------------------
+
+    def loss(
+        self, x0: torch.Tensor, cond: torch.Tensor, generator=None, t: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(L_traj-gen) || eps - eps_theta(tau_t, t, c) ||^2 over the generated entries;
+        t [B] is drawn uniformly unless given."""
+        if t is None:
+            t = torch.randint(0, self.config.n_steps, (x0.shape[0],), generator=generator)
+        noise = torch.randn(x0.shape, generator=generator)
+        x_t = self.inpaint(self.schedule.q_sample(x0, t, noise), cond)
+        mask = self._free_mask()
+        error = (self.model(x_t, t, cond) - noise).square() * mask
+        return error.sum() / (mask.sum() * x0.shape[0])
+
+    # --- sampling ----------------------------------------------------------------------
+
+    @torch.no_grad()
+    def sample(
+        self,
+        starts: torch.Tensor,
+        goals: torch.Tensor,
+        *,
+        seed: int | None = None,
+        initial_noise: torch.Tensor | None = None,
+        guide: Guide | None = None,
+        method: Literal["ddpm", "ddim"] = "ddpm",
+        ddim_steps: int = 32,
+    ) -> torch.Tensor:
+        """Trajectories [B, H, state] (physical units) from start/goal positions [B, 2].
+
+        initial_noise [B, H, state] fixes tau_T (e.g. the same for every method of a
+        paired comparison); otherwise it is drawn from `seed`. A guide adds
+        Sigma_t * guide(tau_t, t) to each DDPM mean.
+        """
+        starts, goals = torch.as_tensor(starts).float(), torch.as_tensor(goals).float()
+        generator = torch.Generator().manual_seed(seed if seed is not None else 0)
+        shape = (len(starts), self.horizon, self.state_dim)
+        if initial_noise is None:
+            initial_noise = torch.randn(shape, generator=generator)
+        elif tuple(initial_noise.shape) != shape:
+            raise ValueError(f"initial_noise must be {shape}, got {tuple(initial_noise.shape)}")
+        cond = self.condition(starts, goals)
+        x = self.inpaint(initial_noise, cond)
+        self.model.eval()
+        if method == "ddpm":
+            x = self._ddpm(x, cond, generator, guide)
+        elif method == "ddim":
+            x = self._ddim(x, cond, ddim_steps)
+        else:
+            raise ValueError(f"unknown method {method!r}; accepted: 'ddpm', 'ddim'")
+        out = self.unnormalise(x)
+        # Inpainted values are exact in physical units, not only up to float rounding.
+        out[:, 0, :2], out[:, -1, :2] = starts, goals
+        out[:, 0, self._velocity] = 0.0
+        return out
+
+    def _ddpm(self, x, cond, generator, guide: Guide | None):
+        for t in reversed(range(self.config.n_steps)):
+            tt = torch.full((len(x),), t, dtype=torch.long)
+            eps = self.model(x, tt, cond)
+            gradient = None
+            if guide is not None:
+                with torch.enable_grad():
+                    gradient = guide(x, t)
+            noise = torch.randn(x.shape, generator=generator)
+            step = self.schedule.step(
+                eps, t, x, noise=noise, guide_gradient=gradient, clip_x0=self.config.clip_x0
+            )
+            x = self.inpaint(step.prev_sample, cond)
+        return x
+
+    def _ddim(self, x, cond, n: int):
+        """Deterministic DDIM (eta = 0) on n evenly spaced steps."""
+        if not 1 <= n <= self.config.n_steps:
+            raise ValueError(f"ddim_steps must be in [1, {self.config.n_steps}], got {n}")
+        times = np.linspace(self.config.n_steps - 1, 0, n).round().astype(int)
+        abar = self.schedule.alphas_cumprod
+        for i, t in enumerate(times):
+            tt = torch.full((len(x),), int(t), dtype=torch.long)
+            eps = self.model(x, tt, cond)
+            x0 = self.schedule.predict_x0(x, tt, eps)
+            if self.config.clip_x0 is not None:
+                x0 = x0.clamp(-self.config.clip_x0, self.config.clip_x0)
+                eps = (x - abar[t].sqrt() * x0) / (1 - abar[t]).sqrt()
+            prev = abar[times[i + 1]] if i + 1 < len(times) else torch.tensor(1.0)
+            x = self.inpaint(prev.sqrt() * x0 + (1 - prev).sqrt() * eps, cond)
+        return x
+
+    # --- storage -----------------------------------------------------------------------
+
+    def checkpoint(self) -> dict:
+        """weights_only-loadable dict: weights, config, horizon, normaliser."""
+        return {
+            "state_dict": self.model.state_dict(),
+            "config": asdict(self.config),
+            "horizon": self.horizon,
+            "low": self.low,
+            "high": self.high,
+        }
+
+
+def from_checkpoint(stored: dict, *, horizon: int | None = None, state_dim: int | None = None):
+    """Rebuild a TrajectoryDiffusion; horizon/state_dim, when given, must match the model."""
+    raw = dict(stored["config"])
+    raw["columns"], raw["dim_mults"] = tuple(raw["columns"]), tuple(raw["dim_mults"])
+    config = DiffusionConfig(**raw)
+    if horizon is not None and horizon != stored["horizon"]:
+        raise ValueError(
+            f"the checkpoint generates horizon {stored['horizon']}, but horizon {horizon} "
+            "was asked for; retrain diffusion_checkpoint on trajectories of that horizon"
+        )
+    if state_dim is not None and state_dim != len(config.columns):
+        raise ValueError(
+            f"the checkpoint generates {len(config.columns)} state dims {config.columns}, "
+            f"but {state_dim} were asked for"
+        )
+    model = TrajectoryDiffusion(config, stored["horizon"], stored["low"], stored["high"])
+    model.model.load_state_dict(stored["state_dict"])
+    model.model.eval()
+    return model
+
+
+def trajectory_array(
+    table: pd.DataFrame, columns: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """States [K, H, len(columns)] and (start, goal) [K, 4] from the long-format table."""
+    table = table.sort_values(["traj_id", "t"])
+    n, horizon = table.traj_id.nunique(), int(table.t.max()) + 1
+    missing = [c for c in columns if c not in table.columns]
+    if missing:
+        raise ValueError(f"trajectory table lacks columns {missing}; it has {list(table.columns)}")
+    states = table[list(columns)].to_numpy(np.float32).reshape(n, horizon, len(columns))
+    firsts = table[table.t == 0]
+    pairs = firsts[["start_x", "start_y", "goal_x", "goal_y"]].to_numpy(np.float32)
+    return states, pairs
+
+
+def train_diffusion(
+    table: pd.DataFrame, config: DiffusionConfig, log: Callable[[int, dict], None] | None = None
+) -> tuple[TrajectoryDiffusion, dict]:
+    """Train on the trajectory table; returns the EMA model and the loss curves."""
+    log = log or (lambda step, metrics: None)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.torch_threads)
+    try:
+        torch.manual_seed(config.seed)
+        states, pairs = trajectory_array(table, config.columns)
+        data = torch.as_tensor(states)
+        low = data.reshape(-1, data.shape[-1]).min(0).values
+        high = data.reshape(-1, data.shape[-1]).max(0).values
+        high = torch.where(high - low < 1e-6, low + 1.0, high)  # constant columns
+        model = TrajectoryDiffusion(config, data.shape[1], low, high)
+        ema = copy.deepcopy(model.model).requires_grad_(False)
+        x0, goals = model.normalise(data), torch.as_tensor(pairs)
+        cond = model.condition(goals[:, :2], goals[:, 2:])
+        optimizer = torch.optim.Adam(model.model.parameters(), lr=config.learning_rate)
+        generator = torch.Generator().manual_seed(config.seed)
+        step, per_epoch, start = 0, [], time.perf_counter()
+        for epoch in range(config.epochs):
+            order = torch.randperm(len(x0), generator=generator)
+            total, batches = 0.0, 0
+            for begin in range(0, len(order), config.batch_size):
+                mb = order[begin : begin + config.batch_size]
+                model.model.train()
+                loss = model.loss(x0[mb], cond[mb], generator)
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                with torch.no_grad():
+                    for p_ema, p in zip(ema.parameters(), model.model.parameters(), strict=True):
+                        p_ema.lerp_(p, 1 - config.ema_decay)
+                step += 1
+                total, batches = total + loss.item(), batches + 1
+                log(step, {"loss": loss.item()})
+            per_epoch.append(total / batches)
+            log(
+                step,
+                {
+                    "epoch_loss": per_epoch[-1],
+                    "epoch": epoch + 1,
+                    "seconds": time.perf_counter() - start,
+                },
+            )
+        model.model.load_state_dict(ema.state_dict())
+        model.model.eval()
+        return model, {
+            "epoch_loss": per_epoch,
+            "steps": step,
+            "wall_seconds": time.perf_counter() - start,
+        }
+    finally:
+        torch.set_num_threads(threads)

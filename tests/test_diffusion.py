@@ -1,0 +1,181 @@
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from mrdiff.data import to_table
+from mrdiff.diffusion.model import (
+    DiffusionConfig,
+    TrajectoryDiffusion,
+    from_checkpoint,
+    train_diffusion,
+    trajectory_array,
+)
+from mrdiff.diffusion.schedule import NoiseSchedule
+from mrdiff.diffusion.unet import TemporalUnet, check_horizon
+
+
+def test_linear_schedule_against_a_hand_computation():
+    # 256 steps: DDPM's 1e-4 .. 0.02 over 1000 steps scaled by 1000 / 256.
+    s = NoiseSchedule(256, "linear")
+    assert s.betas[0].item() == pytest.approx(1e-4 * 1000 / 256, rel=1e-6)
+    assert s.betas[-1].item() == pytest.approx(0.02 * 1000 / 256, rel=1e-6)
+    assert NoiseSchedule(4, "linear").betas.max().item() == pytest.approx(0.999)
+    s = NoiseSchedule(1000, "linear")
+    b = np.linspace(1e-4, 0.02, 1000)
+    abar = np.cumprod(1 - b)
+    for t in (0, 1, 10, 500, 999):
+        assert s.alphas_cumprod[t].item() == pytest.approx(abar[t], rel=1e-5)
+    # Posterior variance beta_t (1 - abar_t-1) / (1 - abar_t), zero at t = 0.
+    assert s.posterior_variance[0].item() == 0.0
+    expected = b[1] * (1 - abar[0]) / (1 - abar[1])
+    assert s.posterior_variance[1].item() == pytest.approx(expected, rel=1e-5)
+    expected = b[500] * (1 - abar[499]) / (1 - abar[500])
+    assert s.posterior_variance[500].item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_cosine_schedule_is_float32_and_monotone():
+    s = NoiseSchedule(256, "cosine")
+    assert s.betas.dtype == torch.float32 and len(s.betas) == 256
+    assert (s.alphas_cumprod[1:] < s.alphas_cumprod[:-1]).all()
+    assert s.alphas_cumprod[-1] < 1e-3 < s.alphas_cumprod[0]
+    with pytest.raises(ValueError, match="accepted: 'linear', 'cosine'"):
+        NoiseSchedule(8, "quadratic")
+
+
+def test_q_sample_has_the_forward_marginal_statistics():
+    s = NoiseSchedule(256)
+    x0 = torch.full((20_000, 1), 0.8)
+    t = torch.full((20_000,), 100)
+    x_t = s.q_sample(x0, t, torch.randn(20_000, 1, generator=torch.Generator().manual_seed(0)))
+    abar = s.alphas_cumprod[100].item()
+    assert x_t.mean().item() == pytest.approx(0.8 * abar**0.5, abs=0.02)
+    assert x_t.var().item() == pytest.approx(1 - abar, rel=0.05)
+
+
+def test_reverse_mean_is_the_papers_equation_and_guidance_adds_sigma_times_gradient():
+    s = NoiseSchedule(16, "linear")
+    x_t, eps, t = torch.randn(3, 5, 2), torch.randn(3, 5, 2), 7
+    out = s.step(eps, t, x_t, noise=torch.zeros_like(x_t))
+    alpha, abar = s.alphas[t], s.alphas_cumprod[t]
+    paper = (x_t - (1 - alpha) / (1 - abar).sqrt() * eps) / alpha.sqrt()
+    torch.testing.assert_close(out.mean, paper, rtol=1e-4, atol=1e-5)
+    gradient = torch.randn_like(x_t)
+    guided = s.step(eps, t, x_t, noise=torch.zeros_like(x_t), guide_gradient=gradient)
+    torch.testing.assert_close(
+        guided.mean, paper + s.posterior_variance[t] * gradient, rtol=1e-4, atol=1e-5
+    )
+
+
+def test_unet_shapes_and_horizon_errors():
+    net = TemporalUnet(horizon=176, state_dim=4, cond_dim=4, dim=8, dim_mults=(1, 2, 4))
+    out = net(torch.randn(2, 176, 4), torch.tensor([0, 255]), torch.randn(2, 4))
+    assert out.shape == (2, 176, 4)
+    with pytest.raises(ValueError, match="horizon 175 cannot go through a U-Net with 3 levels"):
+        TemporalUnet(horizon=175, state_dim=4, cond_dim=4, dim_mults=(1, 2, 4))
+    with pytest.raises(ValueError, match="multiple of 8"):
+        check_horizon(20, (1, 2, 4, 8))
+    with pytest.raises(ValueError, match="expected x of shape"):
+        net(torch.randn(2, 176, 3), torch.tensor([0, 1]), torch.randn(2, 4))
+
+
+def _toy_table(n: int = 8, horizon: int = 16) -> pd.DataFrame:
+    """Straight runs from (-10, y) to (-6, y) at rest at both ends."""
+    rng = np.random.default_rng(0)
+    states = np.zeros((n, horizon, 5))
+    y = rng.uniform(-12, -8, n)
+    states[:, :, 0] = np.linspace(-10, -6, horizon)
+    states[:, :, 1] = y[:, None]
+    states[:, 1:-1, 3] = 4 / (horizon - 1) / 0.14
+    pairs = np.stack([np.full(n, -10.0), y, np.full(n, -6.0), y], axis=1)
+    return to_table(states, pairs)
+
+
+TINY = DiffusionConfig(
+    n_steps=32, dim=32, dim_mults=(1, 2), epochs=300, batch_size=32, learning_rate=3e-3,
+    ema_decay=0.0, torch_threads=1,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    return train_diffusion(_toy_table(32), TINY)
+
+
+def test_training_overfits_a_tiny_dataset(tiny_model):
+    model, info = tiny_model
+    assert info["steps"] == 300
+    # The epsilon loss on the training set at fixed noise levels t >= 8 (the lowest ones
+    # are dominated by the irreducible difficulty of seeing tiny noise), against the same
+    # network before training (same seed, same initialisation).
+    torch.manual_seed(TINY.seed)
+    untrained = TrajectoryDiffusion(TINY, 16, model.low, model.high)
+    states, pairs = trajectory_array(_toy_table(32), TINY.columns)
+    x0 = model.normalise(torch.as_tensor(states)).repeat(24, 1, 1)
+    pairs = torch.as_tensor(pairs).repeat(24, 1)
+    cond = model.condition(pairs[:, :2], pairs[:, 2:])
+    t = torch.arange(8, 32).repeat_interleave(32)
+    with torch.no_grad():
+        before, after = (
+            m.loss(x0, cond, torch.Generator().manual_seed(0), t=t).item()
+            for m in (untrained, model)
+        )
+    assert after < before / 10
+
+
+def test_inpainting_holds_after_every_step_and_endpoints_are_exact(tiny_model):
+    model, _ = tiny_model
+    starts = torch.tensor([[-10.0, -9.0], [-10.0, -11.0]])
+    goals = torch.tensor([[-6.0, -9.0], [-6.0, -11.0]])
+    seen = []
+
+    def spy(x, t):
+        seen.append((t, model.unnormalise(x[:, 0])[:, :2], model.unnormalise(x[:, -1])[:, :2]))
+        return torch.zeros_like(x)
+
+    plans = model.sample(starts, goals, seed=0, guide=spy)
+    assert [t for t, *_ in seen] == list(reversed(range(32)))
+    for _, first, last in seen:
+        torch.testing.assert_close(first, starts, atol=1e-4, rtol=0)
+        torch.testing.assert_close(last, goals, atol=1e-4, rtol=0)
+    assert torch.equal(plans[:, 0, :2], starts) and torch.equal(plans[:, -1, :2], goals)
+    assert torch.equal(plans[:, 0, 2:], torch.zeros(2, 2))
+    ddim = model.sample(starts, goals, seed=0, method="ddim", ddim_steps=8)
+    assert torch.equal(ddim[:, -1, :2], goals)
+
+
+def test_seeded_sampling_is_reproducible_and_noise_can_be_shared(tiny_model):
+    model, _ = tiny_model
+    starts, goals = torch.tensor([[-10.0, -10.0]]), torch.tensor([[-6.0, -10.0]])
+    a = model.sample(starts, goals, seed=3)
+    torch.testing.assert_close(a, model.sample(starts, goals, seed=3))
+    assert not torch.allclose(a, model.sample(starts, goals, seed=4))
+    noise = torch.randn(1, 16, 4)
+    torch.testing.assert_close(
+        model.sample(starts, goals, seed=1, initial_noise=noise),
+        model.sample(starts, goals, seed=1, initial_noise=noise.clone()),
+    )
+    with pytest.raises(ValueError, match="initial_noise must be"):
+        model.sample(starts, goals, initial_noise=torch.randn(1, 8, 4))
+
+
+def test_checkpoint_round_trip_and_mismatch_errors(tiny_model, tmp_path):
+    model, _ = tiny_model
+    torch.save(model.checkpoint(), tmp_path / "ckpt.pt")
+    stored = torch.load(tmp_path / "ckpt.pt", weights_only=True)
+    again = from_checkpoint(stored, horizon=16, state_dim=4)
+    starts, goals = torch.tensor([[-10.0, -10.0]]), torch.tensor([[-6.0, -10.0]])
+    torch.testing.assert_close(
+        again.sample(starts, goals, seed=0), model.sample(starts, goals, seed=0)
+    )
+    with pytest.raises(ValueError, match="generates horizon 16, but horizon 176 was asked for"):
+        from_checkpoint(stored, horizon=176)
+    with pytest.raises(ValueError, match="generates 4 state dims"):
+        from_checkpoint(stored, state_dim=5)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="schedule must be 'linear' or 'cosine'"):
+        DiffusionConfig(schedule="sigmoid")
+    with pytest.raises(ValueError, match="columns must start with 'x', 'y'"):
+        DiffusionConfig(columns=("vx", "vy"))
