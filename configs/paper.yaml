@@ -24,3 +24,21 @@ ops:
       stochastic: true
       max_failure_share: 0.5
       seed: 0
+  diffusion_checkpoint:
+    config:
+      n_steps: 256
+      schedule: cosine
+      dim: 32
+      dim_mults: [1, 2, 4]
+      epochs: 40
+      batch_size: 32
+      learning_rate: 0.001
+      ema_decay: 0.99
+      seed: 0
+      maze: paper
+      eval_pairs: 100
+      eval_seed: 7777
+  diffusion_checkpoint_plan_quality:   # asset check
+    config:
+      max_wall_contact: 0.05
+      max_step_factor: 1.5

@@ -11,3 +11,11 @@ ops:
     config:
       n_trajectories: 128
       batch: 128
+  diffusion_checkpoint:
+    config:
+      epochs: 2
+      eval_pairs: 16
+  diffusion_checkpoint_plan_quality:   # asset check: two epochs make rough plans
+    config:
+      max_wall_contact: 1.0
+      max_step_factor: 1000.0

@@ -18,6 +18,9 @@ __all__ = [
     "plot_curve",
     "plot_coverage",
     "plot_histogram",
+    "plot_robot_curves",
+    "plot_value_field",
+    "plot_plans",
 ]
 
 WALL_COLOUR = "0.55"
@@ -168,5 +171,76 @@ def plot_histogram(values: np.ndarray, *, title: str, xlabel: str, bins: int = 3
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("count")
+    fig.tight_layout()
+    return fig
+
+
+def plot_robot_curves(
+    x, values, *, title: str, ylabel: str, xlabel: str = "env steps", labels=None
+) -> Figure:
+    """One line per robot: values [T, N] against x [T] (e.g. distance to formation target)."""
+    values = np.asarray(values, dtype=float)
+    fig, ax = _figure()
+    for i in range(values.shape[1]):
+        label = labels[i] if labels is not None else f"robot {i}"
+        ax.plot(np.asarray(x), values[:, i], linewidth=1.6, label=label, gid=f"robot_{i}")
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def plot_value_field(
+    x: np.ndarray,
+    y: np.ndarray,
+    value: np.ndarray,
+    grad: np.ndarray,
+    others: np.ndarray,
+    *,
+    title: str,
+    slots: np.ndarray | None = None,
+) -> Figure:
+    """V over a robot's position (colour, value [len(y), len(x)]) with grad V as arrows.
+
+    grad [len(y), len(x), 2]; others [k, 2] are the robots held fixed (black dots); slots,
+    when given, marks the robot's formation place (a cross).
+    """
+    fig, ax = _figure(size=(6.4, 5.6))
+    image = ax.pcolormesh(x, y, value, cmap="viridis", shading="nearest")
+    fig.colorbar(image, ax=ax, label="V(s)", shrink=0.85)
+    norm = np.linalg.norm(grad, axis=-1, keepdims=True)
+    unit = grad / np.maximum(norm, 1e-12)  # directions; the colour already shows the size
+    ax.quiver(x, y, unit[..., 0], unit[..., 1], color="white", width=0.003, gid="grad")
+    others = np.asarray(others)
+    ax.plot(others[:, 0], others[:, 1], "o", color="black", markersize=8, label="other robots")
+    if slots is not None:
+        ax.plot(*np.asarray(slots), "x", color="tab:red", markersize=10, label="formation place")
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_plans(
+    maze: Maze, plans: np.ndarray, starts: np.ndarray, goals: np.ndarray, *, title: str
+) -> Figure:
+    """Trajectories [B, H, 2] over the maze, one colour each; stars at starts, circles at goals."""
+    fig, ax = _figure(size=(7, 7))
+    draw_maze(ax, maze)
+    colours = [f"C{i % 10}" for i in range(len(plans))]
+    for plan, start, goal, colour in zip(plans, starts, goals, colours, strict=True):
+        ax.plot(plan[:, 0], plan[:, 1], color=colour, linewidth=1.4, alpha=0.9)
+        ax.plot(*start, marker="*", markersize=12, color=colour, linestyle="none")
+        ax.plot(*goal, marker="o", markersize=8, color=colour, linestyle="none")
+    ax.set_title(title)
     fig.tight_layout()
     return fig

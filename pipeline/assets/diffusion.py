@@ -1,0 +1,133 @@
+"""Stage 3: the trajectory diffusion model trained on the trajectories asset."""
+
+import dagster as dg
+import numpy as np
+import torch
+from pydantic import Field
+
+from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.maze import load_maze
+from mrdiff.metrics import plan_quality
+from mrdiff.plots import plot_curve, plot_plans
+from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
+from pipeline.assets.single_agent import trajectories
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import load_upstream
+from pipeline.tracking import MlflowTracking
+
+
+def max_plan_step(factor: float = 1.5) -> float:
+    """factor x the car's top speed x the control period: the largest believable step (m)."""
+    return factor * car_geometry().top_speed * SimConfig().control_period
+
+
+class DiffusionStageConfig(dg.Config):
+    """diffusion_checkpoint: the Temporal U-Net DDPM; defaults are the paper profile."""
+
+    n_steps: int = Field(256, description="Denoising steps T.")
+    schedule: str = Field("cosine", description="Noise schedule: 'linear' or 'cosine'.")
+    dim: int = Field(32, description="U-Net channels at the first level.")
+    dim_mults: list[int] = Field([1, 2, 4], description="Channel multipliers per level.")
+    epochs: int = Field(40, description="Passes over the trajectories.")
+    batch_size: int = Field(32, description="Trajectories per step.")
+    learning_rate: float = Field(1e-3, description="Adam learning rate.")
+    ema_decay: float = Field(0.99, description="Decay of the sampling weights' average.")
+    seed: int = Field(0, description="Seed of initialisation and batches.")
+    maze: str = Field("paper", description="Maze of the held-out evaluation pairs.")
+    eval_pairs: int = Field(100, description="Held-out start/goal pairs for the quality check.")
+    eval_seed: int = Field(7_777, description="Seed of the held-out pairs and their noise.")
+
+    def to_library(self) -> DiffusionConfig:
+        return DiffusionConfig(
+            n_steps=self.n_steps,
+            schedule=self.schedule,
+            dim=self.dim,
+            dim_mults=tuple(self.dim_mults),
+            epochs=self.epochs,
+            batch_size=self.batch_size,
+            learning_rate=self.learning_rate,
+            ema_decay=self.ema_decay,
+            seed=self.seed,
+        )
+
+
+def held_out_quality(model, maze_name: str, n: int, seed: int) -> tuple[dict, tuple]:
+    """Plan quality of DDPM samples for n fresh start/goal pairs (not training pairs)."""
+    maze = load_maze(maze_name)
+    rng = np.random.default_rng(seed)
+    starts, goals = maze.sample_start_goal(
+        n, rng, clearance=ROBOT_RADIUS + 0.15, min_route=2.0, max_route=45.0
+    )
+    plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
+    quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step())
+    return quality, (maze, plans, starts, goals)
+
+
+@dg.asset(
+    code_version="1",
+    group_name="diffusion",
+    kinds={"pytorch", "mlflow"},
+    deps=[trajectories],
+    description="Temporal U-Net DDPM over the trajectories, start and goal inpainted: "
+    "weights, config and normaliser, with its plan quality on held-out pairs.",
+)
+def diffusion_checkpoint(
+    context: dg.AssetExecutionContext, config: DiffusionStageConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.to_library()
+
+    def compute(log):
+        table = load_upstream(context, "trajectories")
+        model, info = train_diffusion(table, library_config, log)
+        quality, (maze, plans, starts, goals) = held_out_quality(
+            model, config.maze, config.eval_pairs, config.eval_seed
+        )
+        losses = info["epoch_loss"]
+        figures = {
+            "loss": plot_curve(
+                range(1, len(losses) + 1),
+                losses,
+                xlabel="epoch",
+                ylabel="epsilon MSE",
+                title="diffusion training loss",
+            ),
+            "samples": plot_plans(
+                maze,
+                plans[:16, :, :2],
+                starts[:16],
+                goals[:16],
+                title="16 generated trajectories, held-out start/goal pairs",
+            ),
+        }
+        value = {**model.checkpoint(), "quality": quality, "epoch_loss": losses}
+        metadata = {
+            **quality,
+            "final_epoch_loss": losses[-1],
+            "train_seconds": info["wall_seconds"],
+            "max_step_allowed_m": max_plan_step(),
+        }
+        return StageResult(value=value, metadata=metadata, figures=figures)
+
+    return materialize(context, mlflow, config=config.model_dump(), compute=compute)
+
+
+class DiffusionCheckConfig(dg.Config):
+    max_wall_contact: float = Field(
+        0.05, description="Largest share of timesteps within rho_obs of a wall."
+    )
+    max_step_factor: float = Field(1.5, description="Largest step, in top speed x control period.")
+
+
+@dg.asset_check(asset=diffusion_checkpoint, blocking=True, name="plan_quality")
+def diffusion_plan_quality(
+    config: DiffusionCheckConfig, diffusion_checkpoint: dict
+) -> dg.AssetCheckResult:
+    """Held-out plans end exactly at start and goal, rarely touch walls, take car-sized steps."""
+    q = diffusion_checkpoint["quality"]
+    exact = q["start_error_m"] < 1e-4 and q["goal_error_m"] < 1e-4
+    passed = (
+        exact
+        and q["wall_contact_share"] <= config.max_wall_contact
+        and (q["max_step_m"] <= max_plan_step(config.max_step_factor))
+    )
+    return dg.AssetCheckResult(passed=bool(passed), metadata={**q, **config.model_dump()})

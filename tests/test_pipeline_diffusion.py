@@ -1,0 +1,95 @@
+"""diffusion_checkpoint under real Dagster, MLflow and the store, on a tiny profile."""
+
+import dagster as dg
+import pytest
+import torch
+
+from mrdiff.diffusion.model import from_checkpoint
+from pipeline import home
+from pipeline.assets.diffusion import (
+    DiffusionCheckConfig,
+    diffusion_checkpoint,
+    diffusion_plan_quality,
+    max_plan_step,
+)
+from pipeline.assets.single_agent import single_agent_policy, trajectories
+from pipeline.storage import VersionedIOManager, load_latest
+from pipeline.tracking import MlflowTracking
+
+OPS = {
+    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
+    "trajectories": {
+        "config": {
+            "n_trajectories": 16,
+            "batch": 32,
+            "corner_share": 0.0,
+            "max_failure_share": 0.97,
+        }
+    },
+    "diffusion_checkpoint": {
+        "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
+    },
+    "diffusion_checkpoint_plan_quality": {
+        "config": {"max_wall_contact": 1.0, "max_step_factor": 1000.0}
+    },
+}
+
+
+@pytest.fixture
+def instance(mrdiff_home):
+    with dg.DagsterInstance.local_temp(
+        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
+    ) as inst:
+        yield inst
+
+
+def materialise(instance):
+    return dg.materialize(
+        [single_agent_policy, trajectories, diffusion_checkpoint, diffusion_plan_quality],
+        instance=instance,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={"ops": OPS},
+    )
+
+
+def meta(result, key):
+    (materialization,) = result.asset_materializations_for_node("diffusion_checkpoint")
+    return materialization.metadata[key].value
+
+
+def test_diffusion_checkpoint_trains_is_checked_cached_and_loadable(instance):
+    first = materialise(instance)
+    assert meta(first, "cache_hit") is False
+    assert meta(first, "goal_error_m") < 1e-4 and meta(first, "start_error_m") < 1e-4
+    assert "data:image/png;base64," in meta(first, "figure_loss")
+    assert "data:image/png;base64," in meta(first, "figure_samples")
+    checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
+    assert checks["plan_quality"] is True
+    stored = load_latest(instance, "diffusion_checkpoint")
+    model = from_checkpoint(stored, horizon=176, state_dim=4)
+    plan = model.sample(torch.tensor([[-11.0, -11.0]]), torch.tensor([[-9.0, -11.0]]), seed=0)
+    assert plan.shape == (1, 176, 4)
+    second = materialise(instance)
+    assert meta(second, "cache_hit") is True
+    assert meta(second, "cache_key") == meta(first, "cache_key")
+
+
+def test_plan_quality_check_fails_on_wall_contact_or_big_steps():
+    good = {
+        "start_error_m": 0.0,
+        "goal_error_m": 0.0,
+        "wall_contact_share": 0.01,
+        "max_step_m": 0.3,
+        "plans_in_wall_share": 0.0,
+    }
+
+    def check(q, **kw):
+        return diffusion_plan_quality(
+            config=DiffusionCheckConfig(**kw), diffusion_checkpoint={"quality": q}
+        ).passed
+
+    assert check(good)
+    assert not check({**good, "wall_contact_share": 0.2})
+    assert not check({**good, "max_step_m": max_plan_step() + 0.01})
+    assert not check({**good, "goal_error_m": 0.3})
+    assert max_plan_step() == pytest.approx(1.5 * 2.9975 * 0.14)
