@@ -28,17 +28,18 @@ lint: install
 test: lint
 	$(PY) -m pytest -q
 
-# The main job: every asset with the paper profile, then the summary of what it made.
+# The main job: every asset with the paper profile, then the summary of what it made and
+# of its checks (also when a check failed; the exit status is the job's).
 run: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
-	$(VENV)/bin/dagster asset materialize -m pipeline --select '*' -c configs/paper.yaml
-	$(PY) -m pipeline.summary
+	status=0; $(VENV)/bin/dagster asset materialize -m pipeline --select '*' \
+		-c configs/paper.yaml || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
 # The same with the smoke profile (a couple of minutes).
 smoke: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
-	$(VENV)/bin/dagster asset materialize -m pipeline --select '*' -c configs/smoke.yaml
-	$(PY) -m pipeline.summary
+	status=0; $(VENV)/bin/dagster asset materialize -m pipeline --select '*' \
+		-c configs/smoke.yaml || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
 ui: install

@@ -13,7 +13,8 @@ _SKIP = ("figure_", "path", "version", "mlflow_source")
 
 def summary_lines(instance: dg.DagsterInstance) -> list[str]:
     lines = []
-    for key in defs.resolve_asset_graph().toposorted_asset_keys:
+    graph = defs.resolve_asset_graph()
+    for key in graph.toposorted_asset_keys:
         event = instance.get_latest_materialization_event(key)
         name = key.to_user_string()
         if event is None or event.asset_materialization is None:
@@ -30,6 +31,15 @@ def summary_lines(instance: dg.DagsterInstance) -> list[str]:
             lines.append(f"  {field}: {shown}")
         if "path" in meta:
             lines.append(f"  stored at: {meta['path'].value} (figures/ inside)")
+        for check in graph.get_check_keys_for_assets([key]):
+            record = instance.event_log_storage.get_latest_asset_check_execution_by_key(
+                [check]
+            ).get(check)
+            evaluation = record.event.asset_check_evaluation if record and record.event else None
+            status = "not run" if evaluation is None else (
+                "passed" if evaluation.passed else "FAILED"
+            )
+            lines.append(f"  check {check.name}: {status}")
     return lines
 
 

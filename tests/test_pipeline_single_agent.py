@@ -60,14 +60,18 @@ def meta(result, name, key):
     return materialization.metadata[key].value
 
 
-def test_code_location_has_both_assets_and_their_checks():
+def test_code_location_links_the_stages_by_lineage():
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
-    assert keys == {"single_agent_policy", "trajectories"}
-    parents = graph.get(dg.AssetKey("trajectories")).parent_keys
-    assert parents == {dg.AssetKey("single_agent_policy")}
+    assert keys == {"single_agent_policy", "trajectories", "diffusion_checkpoint"}
+    parent = {k: {p.to_user_string() for p in graph.get(dg.AssetKey(k)).parent_keys} for k in keys}
+    assert parent == {
+        "single_agent_policy": set(),
+        "trajectories": {"single_agent_policy"},
+        "diffusion_checkpoint": {"trajectories"},
+    }
     checks = {c.name for c in graph.asset_check_keys}
-    assert checks == {"held_out_success", "valid_trajectories"}
+    assert checks == {"held_out_success", "valid_trajectories", "plan_quality"}
 
 
 def test_materialise_cache_hit_partial_rerun_and_stored_values(instance):
