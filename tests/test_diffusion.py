@@ -92,8 +92,14 @@ def _toy_table(n: int = 8, horizon: int = 16) -> pd.DataFrame:
 
 
 TINY = DiffusionConfig(
-    n_steps=32, dim=32, dim_mults=(1, 2), epochs=300, batch_size=32, learning_rate=3e-3,
-    ema_decay=0.0, torch_threads=1,
+    n_steps=32,
+    dim=32,
+    dim_mults=(1, 2),
+    epochs=300,
+    batch_size=32,
+    learning_rate=3e-3,
+    ema_decay=0.0,
+    torch_threads=1,
 )
 
 
