@@ -36,8 +36,8 @@ def summary_lines(instance: dg.DagsterInstance) -> list[str]:
                 [check]
             ).get(check)
             evaluation = record.event.asset_check_evaluation if record and record.event else None
-            status = "not run" if evaluation is None else (
-                "passed" if evaluation.passed else "FAILED"
+            status = (
+                "not run" if evaluation is None else ("passed" if evaluation.passed else "FAILED")
             )
             lines.append(f"  check {check.name}: {status}")
     return lines
