@@ -26,3 +26,16 @@ def mrdiff_home(tmp_path, monkeypatch, _mlflow_template_db) -> Path:
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{home / 'mlflow.db'}")
     monkeypatch.setenv("DAGSTER_HOME", str(home / "dagster"))
     return home
+
+
+@pytest.fixture
+def instance(mrdiff_home):
+    """A real Dagster instance (SQLite storage) in the isolated home."""
+    import dagster as dg
+
+    from pipeline import home
+
+    with dg.DagsterInstance.local_temp(
+        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
+    ) as inst:
+        yield inst

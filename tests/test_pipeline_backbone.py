@@ -116,14 +116,6 @@ def build_assets(numbers_code: str = "1", total_code: str = "1") -> list[dg.Asse
     return [numbers, total, row_count]
 
 
-@pytest.fixture
-def instance(mrdiff_home):
-    with dg.DagsterInstance.local_temp(
-        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
-    ) as inst:
-        yield inst
-
-
 @pytest.fixture(autouse=True)
 def _reset_counters():
     CALLS.clear()

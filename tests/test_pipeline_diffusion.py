@@ -5,7 +5,6 @@ import pytest
 import torch
 
 from mrdiff.diffusion.model import from_checkpoint
-from pipeline import home
 from pipeline.assets.diffusion import (
     DiffusionCheckConfig,
     diffusion_checkpoint,
@@ -33,14 +32,6 @@ OPS = {
         "config": {"max_wall_contact": 1.0, "max_step_factor": 1000.0}
     },
 }
-
-
-@pytest.fixture
-def instance(mrdiff_home):
-    with dg.DagsterInstance.local_temp(
-        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
-    ) as inst:
-        yield inst
 
 
 def materialise(instance):

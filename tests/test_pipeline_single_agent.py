@@ -30,14 +30,6 @@ CHECK = {"min_success": 0.0}
 TRAJ = {"n_trajectories": 12, "batch": 24, "corner_share": 0.0, "max_failure_share": 0.97}
 
 
-@pytest.fixture
-def instance(mrdiff_home):
-    with dg.DagsterInstance.local_temp(
-        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
-    ) as inst:
-        yield inst
-
-
 def run(instance, select=("single_agent_policy", "trajectories"), policy=None, traj=None):
     ops = {
         "single_agent_policy": {"config": {**POLICY, **(policy or {})}},
