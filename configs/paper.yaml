@@ -42,3 +42,23 @@ ops:
     config:
       max_wall_contact: 0.05
       max_step_factor: 1.5
+  mappo_critic:
+    config:
+      total_steps: 2000000
+      num_envs: 64
+      num_steps: 64
+      update_epochs: 4
+      learning_rate: 0.001
+      hidden: 128
+      target_distance_min: 2.0
+      target_distance_max: 35.0
+      spawn_spread_min: 0.0
+      spawn_spread_max: 1.5
+      proximity_radius: 0.75
+      max_steps: 200
+      seed: 0
+      eval_episodes: 128
+      eval_seed: 20250
+  mappo_critic_formation_error:   # asset check
+    config:
+      max_formation_error: 0.3

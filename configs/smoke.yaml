@@ -19,3 +19,11 @@ ops:
     config:
       max_wall_contact: 1.0
       max_step_factor: 1000.0
+  mappo_critic:
+    config:
+      total_steps: 196608
+      num_envs: 32
+      eval_episodes: 16
+  mappo_critic_formation_error:   # asset check: ~20 s of MAPPO is far from formation (3.6 m)
+    config:
+      max_formation_error: 10.0

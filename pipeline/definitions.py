@@ -6,6 +6,7 @@ opens one MLflow run (pipeline/tracking.py) and is cached by its inputs (pipelin
 
 import dagster as dg
 
+from pipeline.assets.coordination import mappo_critic, mappo_formation_error
 from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
 from pipeline.assets.single_agent import (
     policy_held_out_success,
@@ -17,8 +18,13 @@ from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
 
 defs = dg.Definitions(
-    assets=[single_agent_policy, trajectories, diffusion_checkpoint],
-    asset_checks=[policy_held_out_success, trajectories_valid, diffusion_plan_quality],
+    assets=[single_agent_policy, trajectories, diffusion_checkpoint, mappo_critic],
+    asset_checks=[
+        policy_held_out_success,
+        trajectories_valid,
+        diffusion_plan_quality,
+        mappo_formation_error,
+    ],
     resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
     # Every stage already uses both cores of the target machine (simulator thread pool,
     # torch), and a step process costs ~5 s of imports: run the steps in one process.

@@ -55,15 +55,16 @@ def meta(result, name, key):
 def test_code_location_links_the_stages_by_lineage():
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
-    assert keys == {"single_agent_policy", "trajectories", "diffusion_checkpoint"}
+    assert keys == {"single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"}
     parent = {k: {p.to_user_string() for p in graph.get(dg.AssetKey(k)).parent_keys} for k in keys}
     assert parent == {
         "single_agent_policy": set(),
         "trajectories": {"single_agent_policy"},
         "diffusion_checkpoint": {"trajectories"},
+        "mappo_critic": set(),
     }
     checks = {c.name for c in graph.asset_check_keys}
-    assert checks == {"held_out_success", "valid_trajectories", "plan_quality"}
+    assert checks == {"held_out_success", "valid_trajectories", "plan_quality", "formation_error"}
 
 
 def test_materialise_cache_hit_partial_rerun_and_stored_values(instance):

@@ -279,6 +279,7 @@ class FormationVecEnv:
                 "episode_length": self._steps.copy(),
                 "success": terminated.copy(),
                 "final_formation_error": self.last_formation_error.copy(),
+                "final_goal_distance": self.last_goal_distance.copy(),
                 "_episode": mask,
             }
             self._reset_ids(np.flatnonzero(mask))

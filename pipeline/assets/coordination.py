@@ -1,0 +1,162 @@
+"""Stage 7: the MAPPO critic of the open-space formation task (the coordination value)."""
+
+import dataclasses
+
+import dagster as dg
+import numpy as np
+from pydantic import Field
+
+from mrdiff.critic import critic_from_state, overlap_preference, separation_rates, value_field
+from mrdiff.plots import plot_robot_curves, plot_value_field
+from mrdiff.rl.mappo import MappoConfig, train_mappo
+from pipeline.stage import StageResult, materialize
+from pipeline.tracking import MlflowTracking
+
+GROUP = "coordination"
+
+
+class MappoCriticConfig(dg.Config):
+    """mappo_critic: MAPPO on 4 robots in open space; defaults are the paper profile."""
+
+    total_steps: int = Field(2_000_000, description="PPO rows in all (copies x robots x steps).")
+    num_envs: int = Field(64, description="Env copies stepped together (4 robot rows each).")
+    num_steps: int = Field(64, description="Steps per copy between PPO updates.")
+    update_epochs: int = Field(4, description="PPO epochs over each batch.")
+    learning_rate: float = Field(1e-3, description="Adam learning rate (annealed to 0).")
+    hidden: int = Field(128, description="Hidden width of actor and critic.")
+    target_distance_min: float = Field(2.0, description="Shortest start-to-target distance (m).")
+    target_distance_max: float = Field(
+        35.0, description="Longest start-to-target distance (m); the maze scenario needs ~31."
+    )
+    spawn_spread_min: float = Field(
+        0.0, description="Smallest start spread (x formation offsets): 0 is a crowd."
+    )
+    spawn_spread_max: float = Field(1.5, description="Largest start spread (x offsets).")
+    proximity_radius: float = Field(
+        0.75, description="Pairs of robots closer than this (m) are penalised every step."
+    )
+    max_steps: int = Field(200, description="Episode step limit (0.14 s a step).")
+    seed: int = Field(0, description="Seed of the networks and the training episodes.")
+    eval_episodes: int = Field(128, description="Evaluation episodes (deterministic actions).")
+    eval_seed: int = Field(20_250, description="Seed of the evaluation episodes.")
+
+    def to_library(self) -> MappoConfig:
+        # Fields not exposed here (reward weights, PPO's other knobs) keep MappoConfig's.
+        default = MappoConfig()
+        return MappoConfig(
+            env=dataclasses.replace(
+                default.env,
+                target_distance=(self.target_distance_min, self.target_distance_max),
+                spawn_spread=(self.spawn_spread_min, self.spawn_spread_max),
+                max_steps=self.max_steps,
+                proximity_radius=self.proximity_radius,
+            ),
+            ppo=dataclasses.replace(
+                default.ppo,
+                total_steps=self.total_steps,
+                num_steps=self.num_steps,
+                update_epochs=self.update_epochs,
+                learning_rate=self.learning_rate,
+                hidden=self.hidden,
+                seed=self.seed,
+            ),
+            num_envs=self.num_envs,
+            eval_episodes=self.eval_episodes,
+            eval_seed=self.eval_seed,
+        )
+
+
+def _gradient_figure(stored: dict):
+    """grad V over robot 0's position, the others at rest in their places, target 10 m NE."""
+    critic = critic_from_state(stored)
+    offsets = np.asarray(stored["offsets"])
+    target = np.array([10.0, 10.0]) / np.sqrt(2)
+    # The group's centroid at the origin, so the grid shows every robot.
+    field = value_field(critic, offsets, 0, target, offsets, centre=(0.0, 0.0), cells=25)
+    return plot_value_field(
+        field["x"],
+        field["y"],
+        field["value"],
+        field["grad"],
+        offsets[1:],
+        slots=offsets[0],
+        title="V and grad V over robot 0's position (others fixed, target 10 m NE)",
+    )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"pytorch", "mlflow"},
+    description="MAPPO's centralised critic V(s) of 4 robots in formation in open space "
+    "(critic and actor state dicts + config), with the formation-distance curve.",
+)
+def mappo_critic(
+    context: dg.AssetExecutionContext, config: MappoCriticConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.to_library()
+
+    def compute(log):
+        stored = train_mappo(library_config, log)
+        curves, evaluation = stored["curves"], stored["evaluation"]
+        critic, offsets = critic_from_state(stored), np.asarray(stored["offsets"])
+        # The critic's coordination sense on 1,000 synthetic states each (mrdiff/critic.py).
+        preference = overlap_preference(critic, offsets)
+        separation = separation_rates(critic, offsets, gap=0.3)
+        (trace,) = evaluation["trace"][:1]
+        figures = {
+            "formation_distance": plot_robot_curves(
+                curves["step"],
+                curves["formation_distance"],
+                title="distance to formation target at episode end (last 50 episodes)",
+                ylabel="m",
+            ),
+            "formation_episode": plot_robot_curves(
+                np.arange(1, len(trace) + 1),
+                trace,
+                title="distance to formation target, one evaluation episode",
+                ylabel="m",
+                xlabel="step (0.14 s)",
+            ),
+            "value_gradient": _gradient_figure(stored),
+        }
+        return StageResult(
+            value=stored,
+            metadata={
+                "eval_formation_error_m": evaluation["formation_error"],
+                "eval_formation_error_median_m": evaluation["formation_error_median"],
+                "eval_success_rate": evaluation["success_rate"],
+                "eval_goal_distance_m": evaluation["goal_distance"],
+                "eval_mean_length": evaluation["mean_length"],
+                "overlap_preference": preference,
+                "grad_separating_share": separation["separating"],
+                "grad_in_place_robot_away_share": separation["robot_in_place"],
+                "grad_drifted_robot_away_share": separation["drifted_robot"],
+                "final_rolling_success": curves["rolling_success"][-1],
+                "train_seconds": stored["wall_seconds"],
+                "env_steps": stored["global_step"],
+            },
+            figures=figures,
+        )
+
+    return materialize(context, mlflow, config=library_config, compute=compute)
+
+
+class MappoCheckConfig(dg.Config):
+    max_formation_error: float = Field(
+        0.3, description="Largest mean final formation error (m) on the evaluation episodes."
+    )
+
+
+@dg.asset_check(asset=mappo_critic, blocking=True, name="formation_error")
+def mappo_formation_error(config: MappoCheckConfig, mappo_critic: dict) -> dg.AssetCheckResult:
+    """The trained team ends its evaluation episodes in formation within max_formation_error."""
+    error = float(mappo_critic["evaluation"]["formation_error"])
+    return dg.AssetCheckResult(
+        passed=error <= config.max_formation_error,
+        metadata={
+            "eval_formation_error_m": error,
+            "max_formation_error": config.max_formation_error,
+            "eval_success_rate": float(mappo_critic["evaluation"]["success_rate"]),
+        },
+    )

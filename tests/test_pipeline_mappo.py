@@ -1,0 +1,110 @@
+"""mappo_critic under real Dagster, MLflow and the versioned store."""
+
+import dagster as dg
+import numpy as np
+import pytest
+import torch
+from mlflow import MlflowClient
+
+from mrdiff.critic import critic_from_state, trajectory_value
+from pipeline import home
+from pipeline.assets.coordination import (
+    MappoCheckConfig,
+    mappo_critic,
+    mappo_formation_error,
+)
+from pipeline.storage import VersionedIOManager, load_latest
+from pipeline.tracking import MlflowTracking
+
+ASSETS = [mappo_critic, mappo_formation_error]
+# A tiny profile (a few seconds): an untrained team, so the check's threshold is lifted.
+TINY = {"total_steps": 8 * 4 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
+TINY |= {"eval_episodes": 4, "hidden": 32}
+CHECK = {"max_formation_error": 100.0}
+
+
+@pytest.fixture
+def instance(mrdiff_home):
+    with dg.DagsterInstance.local_temp(
+        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
+    ) as inst:
+        yield inst
+
+
+def run(instance, **overrides):
+    return dg.materialize(
+        ASSETS,
+        instance=instance,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={
+            "ops": {
+                "mappo_critic": {"config": {**TINY, **overrides}},
+                "mappo_critic_formation_error": {"config": CHECK},
+            }
+        },
+    )
+
+
+def meta(result, key):
+    (materialization,) = result.asset_materializations_for_node("mappo_critic")
+    return materialization.metadata[key].value
+
+
+def test_materialise_track_cache_and_load_the_critic(instance):
+    first = run(instance)
+    assert first.success and meta(first, "cache_hit") is False
+    checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
+    assert checks == {"formation_error": True}
+    for figure in ("formation_distance", "formation_episode", "value_gradient"):
+        assert "data:image/png;base64," in meta(first, f"figure_{figure}")
+    assert 0.0 <= meta(first, "overlap_preference") <= 1.0
+
+    client = MlflowClient(tracking_uri=home.mlflow_tracking_uri())
+    run_id = meta(first, "mlflow_run_id")
+    params = client.get_run(run_id).data.params
+    assert params["ppo.total_steps"] == str(TINY["total_steps"])
+    assert params["env.target_distance"] == "[2.0, 35.0]"
+    history = client.get_metric_history(run_id, "formation_distance_robot_3")
+    assert 1 <= len(history) <= 3
+    artifacts = {a.path for a in client.list_artifacts(run_id, "figures")}
+    assert "figures/value_gradient.png" in artifacts
+
+    # The stored value is the critic; V(X) runs on it without the actor or the env.
+    stored = load_latest(instance, "mappo_critic")
+    critic = critic_from_state(stored)
+    positions = torch.randn(4, 8, 2, requires_grad=True)
+    value = trajectory_value(
+        critic, positions, torch.tensor([10.0, 10.0]), torch.tensor(stored["offsets"])
+    )
+    value.backward()
+    assert torch.isfinite(positions.grad).all()
+
+    # Same config again: a cache hit with the same key; a changed knob recomputes.
+    second = run(instance)
+    assert meta(second, "cache_hit") is True
+    assert meta(second, "cache_key") == meta(first, "cache_key")
+    assert meta(second, "eval_formation_error_m") == meta(first, "eval_formation_error_m")
+    third = run(instance, seed=1)
+    assert meta(third, "cache_hit") is False
+
+
+def test_stored_critic_loads_with_weights_only(instance):
+    run(instance)
+    (version_dir,) = [
+        p for p in (home.store_root() / "mappo_critic").iterdir() if not p.name.startswith(".")
+    ]
+    stored = torch.load(version_dir / "value.pt", weights_only=True)
+    assert stored["dims"] == {"obs": 18, "critic": 48, "act": 2, "n_agents": 4}
+    assert np.shape(stored["offsets"]) == (4, 2)
+
+
+def test_check_fails_above_its_threshold():
+    stored = {"evaluation": {"formation_error": 0.42, "success_rate": 0.5}}
+    low = mappo_formation_error(
+        config=MappoCheckConfig(max_formation_error=0.3), mappo_critic=stored
+    )
+    high = mappo_formation_error(
+        config=MappoCheckConfig(max_formation_error=0.5), mappo_critic=stored
+    )
+    assert (low.passed, high.passed) == (False, True)
+    assert low.metadata["eval_formation_error_m"].value == 0.42
