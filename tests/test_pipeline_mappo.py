@@ -2,7 +2,6 @@
 
 import dagster as dg
 import numpy as np
-import pytest
 import torch
 from mlflow import MlflowClient
 
@@ -21,14 +20,6 @@ ASSETS = [mappo_critic, mappo_formation_error]
 TINY = {"total_steps": 8 * 4 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
 TINY |= {"eval_episodes": 4, "hidden": 32}
 CHECK = {"max_formation_error": 100.0}
-
-
-@pytest.fixture
-def instance(mrdiff_home):
-    with dg.DagsterInstance.local_temp(
-        str(home.dagster_home()), overrides={"telemetry": {"enabled": False}}
-    ) as inst:
-        yield inst
 
 
 def run(instance, **overrides):
