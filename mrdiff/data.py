@@ -84,14 +84,7 @@ def _corner_points(maze: Maze, rng, centre, n: int, radius: float, clearance: fl
 def _sample_pairs(vec: MazeNavVecEnv, config: TrajectoryConfig, rng, n: int):
     env, maze = vec.config, vec.maze
     n_corner = int(rng.binomial(n, config.corner_share))
-    starts, goals = maze.sample_start_goal(
-        n - n_corner,
-        rng,
-        clearance=env.clearance,
-        min_route=env.min_route,
-        max_route=env.max_route,
-        resolution=env.geodesic_resolution,
-    )
+    starts, goals = env.sample_pairs(maze, n - n_corner, rng)
     if n_corner:
         a, b = (np.asarray(c, dtype=float) for c in config.corners)
         forward = rng.random(n_corner) < 0.5

@@ -106,6 +106,18 @@ class MazeNavConfig:
     def obs_dim(self) -> int:
         return 9 + self.n_rays
 
+    def sample_pairs(self, maze: Maze, n: int, rng: np.random.Generator, *, goals=None):
+        """n start/goal pairs of this task (clearance, route bounds) in `maze`."""
+        return maze.sample_start_goal(
+            n,
+            rng,
+            clearance=self.clearance,
+            min_route=self.min_route,
+            max_route=self.max_route,
+            goals=goals,
+            resolution=self.geodesic_resolution,
+        )
+
 
 def _config(config: MazeNavConfig | None, overrides: dict) -> MazeNavConfig:
     return with_overrides(MazeNavConfig, config, overrides, what="MazeNav")
@@ -182,15 +194,7 @@ class MazeNavVecEnv(VectorEnv):
                         f"{ROBOT_RADIUS} m of a wall in maze {self.maze.name!r}"
                     )
         else:
-            starts, goals = self.maze.sample_start_goal(
-                k,
-                self._rng,
-                clearance=cfg.clearance,
-                min_route=cfg.min_route,
-                max_route=cfg.max_route,
-                goals=self.goal_pool,
-                resolution=cfg.geodesic_resolution,
-            )
+            starts, goals = cfg.sample_pairs(self.maze, k, self._rng, goals=self.goal_pool)
         yaws = np.asarray(options.get("yaws", self._rng.uniform(-np.pi, np.pi, k))).reshape(k)
         for i, goal in zip(ids, goals, strict=True):
             field = self.maze.geodesic(

@@ -75,13 +75,8 @@ class MazeRows:
 def held_out_pairs(config: MazePolicyConfig) -> tuple[np.ndarray, np.ndarray]:
     """The fixed evaluation pairs: goals anywhere in the free space (not the training pool)."""
     env = config.env
-    return load_maze(env.maze).sample_start_goal(
-        config.eval_pairs,
-        np.random.default_rng(config.eval_seed),
-        clearance=env.clearance,
-        min_route=env.min_route,
-        max_route=env.max_route,
-        resolution=env.geodesic_resolution,
+    return env.sample_pairs(
+        load_maze(env.maze), config.eval_pairs, np.random.default_rng(config.eval_seed)
     )
 
 

@@ -6,10 +6,11 @@ import torch
 from pydantic import Field
 
 from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
-from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
+from mrdiff.sim.car import SimConfig, car_geometry
 from pipeline.assets.single_agent import trajectories
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -55,9 +56,8 @@ def held_out_quality(model, maze_name: str, n: int, seed: int) -> tuple[dict, tu
     """Plan quality of DDPM samples for n fresh start/goal pairs (not training pairs)."""
     maze = load_maze(maze_name)
     rng = np.random.default_rng(seed)
-    starts, goals = maze.sample_start_goal(
-        n, rng, clearance=ROBOT_RADIUS + 0.15, min_route=2.0, max_route=45.0
-    )
+    # The maze-navigation task's pairs (clearance, route bounds) in the evaluation maze.
+    starts, goals = MazeNavConfig().sample_pairs(maze, n, rng)
     plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
     quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step())
     return quality, (maze, plans, starts, goals)
