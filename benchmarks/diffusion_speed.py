@@ -18,7 +18,11 @@ import torch
 
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 
-WIDTHS = {"dim32_mults124": (32, (1, 2, 4)), "dim32_mults148": (32, (1, 4, 8))}
+WIDTHS = {
+    "dim16_mults124": (16, (1, 2, 4)),
+    "dim32_mults124": (32, (1, 2, 4)),
+    "dim32_mults148": (32, (1, 4, 8)),
+}
 
 
 def measure(dim: int, mults: tuple[int, ...], args) -> dict:

@@ -28,7 +28,8 @@ ops:
     config:
       n_steps: 256
       schedule: cosine
-      dim: 32
+      prediction: sample
+      dim: 16
       dim_mults: [1, 2, 4]
       epochs: 40
       batch_size: 32
@@ -62,3 +63,17 @@ ops:
   mappo_critic_formation_error:   # asset check
     config:
       max_formation_error: 0.3
+  guided_plans:
+    config:
+      scenarios: [paper]
+      methods: [baseline, guided, guided_clearance]
+      repeats: 10
+      guidance_scale: 10.0
+      guidance_window: 1.0
+      max_gradient: 0.0
+      clearance_scale: 1.0
+      clearance_margin: 0.5
+      seed: 0
+  metric_table_guidance_reduces_interference:   # asset check
+    config:
+      min_reduction: 13.6

@@ -27,3 +27,9 @@ ops:
   mappo_critic_formation_error:   # asset check: ~20 s of MAPPO is far from formation (3.6 m)
     config:
       max_formation_error: 10.0
+  guided_plans:
+    config:
+      repeats: 2
+  metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
+    config:
+      min_reduction: -100.0

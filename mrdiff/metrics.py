@@ -1,6 +1,9 @@
-"""Plan-quality measures of generated trajectories (positions [B, H, 2] in metres).
+"""Interference rates of multi-robot plans and plan-quality measures of generated trajectories.
 
-The wall distance is `Maze.sdf`, the same function the clearance guide differentiates.
+Positions are in metres. The wall distance is `Maze.sdf` (outer boundary included), the same
+function the clearance guide differentiates. Definitions (DESIGN section 1):
+T_agent(i) = #{t : min_{j != i} |p_i(t) - p_j(t)| < rho_agent}, R_agent = 100 mean_i T_agent(i) / H;
+R_obs likewise with sdf(p_i(t)) < rho_obs.
 """
 
 from __future__ import annotations
@@ -10,10 +13,39 @@ import numpy as np
 from mrdiff.maze import Maze
 from mrdiff.sim.car import ROBOT_RADIUS
 
-__all__ = ["plan_quality", "RHO_OBS"]
+__all__ = ["plan_quality", "interference", "RHO_OBS", "RHO_AGENT"]
 
 RHO_OBS = ROBOT_RADIUS
-"""The paper's obstacle interference threshold rho_obs = 0.254 m."""
+"""The paper's obstacle interference threshold rho_obs = 0.254 m (one robot radius)."""
+RHO_AGENT = 2 * ROBOT_RADIUS
+"""The paper's agent interference threshold rho_agent = 0.508 m (two radii: bumpers touch)."""
+
+
+def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[str, float]:
+    """Metrics of one joint plan: positions [N, H, 2] of N >= 2 robots, goals [N, 2].
+
+    r_agent, r_obs in percent; min_separation_m over all pairs and timesteps; goal_error_m
+    the largest end-to-goal distance; path_length_m the mean over robots.
+    """
+    positions = np.asarray(positions, dtype=float)
+    if positions.ndim != 3 or positions.shape[-1] != 2 or positions.shape[0] < 2:
+        raise ValueError(f"positions must be [N >= 2, H, 2], got {positions.shape}")
+    if not np.isfinite(positions).all():
+        raise ValueError("positions hold NaN or inf: the interference rates are undefined")
+    n, horizon, _ = positions.shape
+    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)  # [N, N, H]
+    gaps[np.arange(n), np.arange(n)] = np.inf
+    nearest = gaps.min(axis=1)  # [N, H]: each robot's distance to its closest neighbour
+    t_agent = (nearest < RHO_AGENT).sum(axis=1)
+    t_obs = (maze.sdf(positions) < RHO_OBS).sum(axis=1)
+    steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+    return {
+        "r_agent": float(100 * t_agent.mean() / horizon),
+        "r_obs": float(100 * t_obs.mean() / horizon),
+        "min_separation_m": float(nearest.min()),
+        "goal_error_m": float(np.linalg.norm(positions[:, -1] - goals, axis=-1).max()),
+        "path_length_m": float(steps.sum(axis=1).mean()),
+    }
 
 
 def plan_quality(
@@ -24,7 +56,7 @@ def plan_quality(
     *,
     max_step: float,
 ) -> dict[str, float]:
-    """Endpoint errors, wall contact and step sizes of plans [B, H, 2].
+    """Endpoint errors, wall contact and step sizes of single-robot plans [B, H, 2].
 
     wall_contact_share: share of all timesteps whose centre is within rho_obs of a wall
     (as R_obs); plans_in_wall_share: share of plans with any state inside a wall (sdf < 0);

@@ -21,6 +21,8 @@ __all__ = [
     "plot_robot_curves",
     "plot_value_field",
     "plot_plans",
+    "plot_joint_plans",
+    "plot_rates",
 ]
 
 WALL_COLOUR = "0.55"
@@ -242,5 +244,44 @@ def plot_plans(
         ax.plot(*start, marker="*", markersize=12, color=colour, linestyle="none")
         ax.plot(*goal, marker="o", markersize=8, color=colour, linestyle="none")
     ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_joint_plans(maze: Maze, panels: dict, goals: np.ndarray, *, title: str) -> Figure:
+    """Side-by-side joint plans: panels maps a title to positions [N, H, 2]; one colour per
+    robot (the same in every panel), stars at starts, circles at goals [N, 2]."""
+    fig = Figure(figsize=(6.2 * len(panels), 6.4), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (name, positions) in zip(axes, panels.items(), strict=True):
+        draw_maze(ax, maze)
+        for i, path in enumerate(np.asarray(positions)):
+            colour = f"C{i % 10}"
+            ax.plot(path[:, 0], path[:, 1], color=colour, linewidth=1.5, label=f"robot {i}")
+            ax.plot(*path[0], marker="*", markersize=13, color=colour, linestyle="none")
+            ax.plot(*goals[i], marker="o", markersize=8, color=colour, linestyle="none")
+        ax.set_title(name)
+    axes[0].legend(loc="lower right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def plot_rates(summary, *, title: str) -> Figure:
+    """R_agent and R_obs (mean with a std error bar) per method, from `summarise`'s rows."""
+    fig = Figure(figsize=(8, 4), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    methods = list(summary["method"])
+    for ax, name, label in zip(
+        axes, ("r_agent", "r_obs"), ("R_agent (%)", "R_obs (%)"), strict=True
+    ):
+        means, stds = summary[f"{name}_mean"], summary[f"{name}_std"].fillna(0.0)
+        ax.bar(methods, means, yerr=stds, capsize=5, color=[f"C{i}" for i in range(len(methods))])
+        ax.set_ylabel(label)
+        ax.grid(axis="y", alpha=0.3)
+        ax.tick_params(axis="x", labelrotation=15)
+    fig.suptitle(title)
     fig.tight_layout()
     return fig

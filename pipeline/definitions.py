@@ -8,6 +8,7 @@ import dagster as dg
 
 from pipeline.assets.coordination import mappo_critic, mappo_formation_error
 from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
+from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
 from pipeline.assets.single_agent import (
     policy_held_out_success,
     single_agent_policy,
@@ -18,12 +19,20 @@ from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
 
 defs = dg.Definitions(
-    assets=[single_agent_policy, trajectories, diffusion_checkpoint, mappo_critic],
+    assets=[
+        single_agent_policy,
+        trajectories,
+        diffusion_checkpoint,
+        mappo_critic,
+        guided_plans,
+        metric_table,
+    ],
     asset_checks=[
         policy_held_out_success,
         trajectories_valid,
         diffusion_plan_quality,
         mappo_formation_error,
+        guidance_reduces_interference,
     ],
     resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
     # Every stage already uses both cores of the target machine (simulator thread pool,

@@ -185,3 +185,28 @@ def test_config_errors_name_the_field():
         DiffusionConfig(schedule="sigmoid")
     with pytest.raises(ValueError, match="columns must start with 'x', 'y'"):
         DiffusionConfig(columns=("vx", "vy"))
+    with pytest.raises(ValueError, match="prediction must be 'epsilon' or 'sample', got 'x0'"):
+        DiffusionConfig(prediction="x0")
+
+
+def test_sample_prediction_trains_and_its_noise_round_trips():
+    config = DiffusionConfig(
+        n_steps=16,
+        dim=8,
+        dim_mults=(1, 2),
+        epochs=100,
+        learning_rate=3e-3,
+        prediction="sample",
+        torch_threads=1,
+    )
+    model, info = train_diffusion(_toy_table(16), config)
+    assert info["epoch_loss"][-1] < info["epoch_loss"][0] / 3
+    x, cond = torch.randn(3, 16, 4), torch.randn(3, 4)
+    t = torch.tensor([0, 7, 15])
+    with torch.no_grad():
+        predicted = model.model(x, t, cond)
+        eps = model.predict_noise(x, t, cond)
+    # The eps the sampler uses gives back exactly the predicted clean trajectory.
+    torch.testing.assert_close(model.schedule.predict_x0(x, t, eps), predicted, atol=1e-4, rtol=0)
+    plans = model.sample(torch.tensor([[-10.0, -9.0]]), torch.tensor([[-6.0, -9.0]]), seed=0)
+    assert plans[0, 0, :2].tolist() == [-10.0, -9.0] and plans[0, -1, :2].tolist() == [-6.0, -9.0]

@@ -55,16 +55,23 @@ def meta(result, name, key):
 def test_code_location_links_the_stages_by_lineage():
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
-    assert keys == {"single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"}
     parent = {k: {p.to_user_string() for p in graph.get(dg.AssetKey(k)).parent_keys} for k in keys}
-    assert parent == {
+    assert parent == {  # DESIGN section 3
         "single_agent_policy": set(),
         "trajectories": {"single_agent_policy"},
         "diffusion_checkpoint": {"trajectories"},
         "mappo_critic": set(),
+        "guided_plans": {"diffusion_checkpoint", "mappo_critic"},
+        "metric_table": {"guided_plans"},
     }
     checks = {c.name for c in graph.asset_check_keys}
-    assert checks == {"held_out_success", "valid_trajectories", "plan_quality", "formation_error"}
+    assert checks == {
+        "held_out_success",
+        "valid_trajectories",
+        "plan_quality",
+        "formation_error",
+        "guidance_reduces_interference",
+    }
 
 
 def test_materialise_cache_hit_partial_rerun_and_stored_values(instance):

@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze, load_maze
-from mrdiff.plots import draw_maze, plot_maze_route
+from mrdiff.plots import draw_maze, plot_joint_plans, plot_maze_route, plot_rates
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -95,3 +95,35 @@ def test_plot_maze_route_without_a_route(tmp_path):
     assert "no route" in ax.get_title()
     fig.savefig(tmp_path / "split.png")
     assert (tmp_path / "split.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_joint_plans_side_by_side_one_colour_per_robot(paper):
+    plans = np.cumsum(np.ones((3, 5, 2)), axis=1) + np.arange(3)[:, None, None]
+    goals = plans[:, -1]
+    fig = plot_joint_plans(paper, {"baseline": plans, "guided": plans + 0.5}, goals, title="t")
+    left, right = fig.axes
+    assert [ax.get_title() for ax in fig.axes] == ["baseline", "guided"]
+    for ax in (left, right):
+        paths = [line for line in ax.get_lines() if line.get_label().startswith("robot")]
+        assert len(paths) == 3
+    colours = [line.get_color() for line in left.get_lines() if line.get_label() == "robot 1"]
+    assert colours == [
+        line.get_color() for line in right.get_lines() if line.get_label() == "robot 1"
+    ]
+
+
+def test_rates_bars_carry_the_means():
+    import pandas as pd
+
+    summary = pd.DataFrame(
+        {
+            "method": ["baseline", "guided"],
+            "r_agent_mean": [55.4, 41.8],
+            "r_agent_std": [3.0, 2.0],
+            "r_obs_mean": [4.6, 7.6],
+            "r_obs_std": [1.0, float("nan")],
+        }
+    )
+    fig = plot_rates(summary, title="paper")
+    heights = [[round(p.get_height(), 1) for p in ax.patches] for ax in fig.axes[:2]]
+    assert heights == [[55.4, 41.8], [4.6, 7.6]]

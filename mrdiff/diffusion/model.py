@@ -23,6 +23,7 @@ from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 __all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
 
+Prediction = Literal["epsilon", "sample"]
 Guide = Callable[[torch.Tensor, int], torch.Tensor]
 """guide(x_t, t) -> lambda * grad log-value w.r.t. x_t (normalised space), shaped like x_t."""
 
@@ -36,10 +37,13 @@ class DiffusionConfig:
     n_steps: int = 256
     """Denoising steps T (the paper's 256)."""
     schedule: ScheduleKind = "cosine"
+    prediction: Prediction = "sample"
+    """What the network predicts: the noise ("epsilon", the paper's L_traj-gen) or the clean
+    trajectory ("sample", as Diffuser's maze2d models do); see docs/decisions.md."""
     columns: tuple[str, ...] = ("x", "y", "vx", "vy")
     """Trajectory-table columns the model generates; x and y must come first."""
-    dim: int = 32
-    """Channels of the U-Net's first level."""
+    dim: int = 16
+    """Channels of the U-Net's first level (16: 40 epochs fit 12 min on 2 cores)."""
     dim_mults: tuple[int, ...] = (1, 2, 4)
     """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
     kernel: int = 5
@@ -55,6 +59,8 @@ class DiffusionConfig:
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
+        if self.prediction not in ("epsilon", "sample"):
+            raise ValueError(f"prediction must be 'epsilon' or 'sample', got {self.prediction!r}")
         if self.schedule not in ("linear", "cosine"):
             raise ValueError(f"schedule must be 'linear' or 'cosine', got {self.schedule!r}")
         if tuple(self.columns[:2]) != ("x", "y"):
@@ -123,14 +129,16 @@ class TrajectoryDiffusion:
     def loss(
         self, x0: torch.Tensor, cond: torch.Tensor, generator=None, t: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """(L_traj-gen) || eps - eps_theta(tau_t, t, c) ||^2 over the generated entries;
-        t [B] is drawn uniformly unless given."""
+        """(L_traj-gen) || eps - eps_theta(tau_t, t, c) ||^2 over the generated entries (or
+        || tau_0 - tau_theta ||^2 when the network predicts the sample); t [B] is drawn
+        uniformly unless given."""
         if t is None:
             t = torch.randint(0, self.config.n_steps, (x0.shape[0],), generator=generator)
         noise = torch.randn(x0.shape, generator=generator)
         x_t = self.inpaint(self.schedule.q_sample(x0, t, noise), cond)
         mask = self._free_mask()
-        error = (self.model(x_t, t, cond) - noise).square() * mask
+        target = noise if self.config.prediction == "epsilon" else x0
+        error = (self.model(x_t, t, cond) - target).square() * mask
         return error.sum() / (mask.sum() * x0.shape[0])
 
     # --- sampling ----------------------------------------------------------------------
@@ -175,20 +183,41 @@ class TrajectoryDiffusion:
         out[:, 0, self._velocity] = 0.0
         return out
 
+    def predict_noise(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """eps_theta(x_t, t, c), derived from the predicted sample when the network predicts it."""
+        out = self.model(x, t, cond)
+        if self.config.prediction == "epsilon":
+            return out
+        s = self.schedule
+        return (x - s._at(s.sqrt_abar, t, x) * out) / s._at(s.sqrt_one_minus_abar, t, x)
+
     def _ddpm(self, x, cond, generator, guide: Guide | None):
         for t in reversed(range(self.config.n_steps)):
-            tt = torch.full((len(x),), t, dtype=torch.long)
-            eps = self.model(x, tt, cond)
-            gradient = None
-            if guide is not None:
-                with torch.enable_grad():
-                    gradient = guide(x, t)
             noise = torch.randn(x.shape, generator=generator)
-            step = self.schedule.step(
-                eps, t, x, noise=noise, guide_gradient=gradient, clip_x0=self.config.clip_x0
-            )
-            x = self.inpaint(step.prev_sample, cond)
+            x = self.reverse_step(x, t, cond, noise, guide)
         return x
+
+    @torch.no_grad()
+    def reverse_step(
+        self,
+        x: torch.Tensor,
+        t: int,
+        cond: torch.Tensor,
+        noise: torch.Tensor,
+        guide: Guide | None = None,
+    ) -> torch.Tensor:
+        """Algorithm 1's inner step on normalised x_t [B, H, state]: the (guided) mean
+        mu + Sigma_t guide(x_t, t) plus sqrt(Sigma_t) noise, then start and goal re-inpainted."""
+        tt = torch.full((len(x),), t, dtype=torch.long)
+        eps = self.predict_noise(x, tt, cond)
+        gradient = None
+        if guide is not None:
+            with torch.enable_grad():
+                gradient = guide(x, t)
+        step = self.schedule.step(
+            eps, t, x, noise=noise, guide_gradient=gradient, clip_x0=self.config.clip_x0
+        )
+        return self.inpaint(step.prev_sample, cond)
 
     def _ddim(self, x, cond, n: int):
         """Deterministic DDIM (eta = 0) on n evenly spaced steps."""
@@ -198,7 +227,7 @@ class TrajectoryDiffusion:
         abar = self.schedule.alphas_cumprod
         for i, t in enumerate(times):
             tt = torch.full((len(x),), int(t), dtype=torch.long)
-            eps = self.model(x, tt, cond)
+            eps = self.predict_noise(x, tt, cond)
             x0 = self.schedule.predict_x0(x, tt, eps)
             if self.config.clip_x0 is not None:
                 x0 = x0.clamp(-self.config.clip_x0, self.config.clip_x0)
@@ -266,13 +295,13 @@ def train_diffusion(
     try:
         torch.manual_seed(config.seed)
         states, pairs = trajectory_array(table, config.columns)
-        data = torch.as_tensor(states)
+        data = torch.tensor(states)  # a copy: the table's array is read-only
         low = data.reshape(-1, data.shape[-1]).min(0).values
         high = data.reshape(-1, data.shape[-1]).max(0).values
         high = torch.where(high - low < 1e-6, low + 1.0, high)  # constant columns
         model = TrajectoryDiffusion(config, data.shape[1], low, high)
         ema = copy.deepcopy(model.model).requires_grad_(False)
-        x0, goals = model.normalise(data), torch.as_tensor(pairs)
+        x0, goals = model.normalise(data), torch.tensor(pairs)
         cond = model.condition(goals[:, :2], goals[:, 2:])
         optimizer = torch.optim.Adam(model.model.parameters(), lr=config.learning_rate)
         generator = torch.Generator().manual_seed(config.seed)

@@ -47,6 +47,16 @@ class ConvBlock(nn.Sequential):
         )
 
 
+class Upsample(nn.Sequential):
+    """Double the horizon: nearest-neighbour repeat, then a convolution. A strided transposed
+    convolution (Diffuser's) left a period-4 ripple in plans after 40 epochs (docs/decisions.md)."""
+
+    def __init__(self, channels: int):
+        super().__init__(
+            nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv1d(channels, channels, 3, padding=1)
+        )
+
+
 class ResidualTemporalBlock(nn.Module):
     """Two conv blocks with the (time + condition) embedding added between them."""
 
@@ -107,17 +117,23 @@ class TemporalUnet(nn.Module):
                 ResidualTemporalBlock(mid, mid, embed_dim, kernel),
             ]
         )
+        # Every level's skip is used, the full-resolution one included (Diffuser drops it):
+        # it carries the inpainted start and goal to the output at full resolution.
         self.ups = nn.ModuleList()
-        for c_in, c_out in reversed(pairs[1:]):
+        width = mid
+        for level in reversed(range(len(pairs))):
+            c_level = widths[level + 1]
+            c_next = widths[level] if level > 0 else c_level
             self.ups.append(
                 nn.ModuleList(
                     [
-                        ResidualTemporalBlock(2 * c_out, c_in, embed_dim, kernel),
-                        ResidualTemporalBlock(c_in, c_in, embed_dim, kernel),
-                        nn.ConvTranspose1d(c_in, c_in, 4, stride=2, padding=1),
+                        ResidualTemporalBlock(width + c_level, c_level, embed_dim, kernel),
+                        ResidualTemporalBlock(c_level, c_next, embed_dim, kernel),
+                        Upsample(c_next) if level > 0 else nn.Identity(),
                     ]
                 )
             )
+            width = c_next
         top = widths[1]
         self.final = nn.Sequential(ConvBlock(top, top, kernel), nn.Conv1d(top, state_dim, 1))
 
@@ -137,7 +153,6 @@ class TemporalUnet(nn.Module):
             h = down(h)
         for block in self.mid:
             h = block(h, embedding)
-        # As in Diffuser: the deepest skip joins the middle's output, the shallowest is unused.
         for first, second, up in self.ups:
             h = first(torch.cat([h, skips.pop()], dim=1), embedding)
             h = up(second(h, embedding))

@@ -1,0 +1,118 @@
+"""Guides for the diffusion sampler: the MAPPO value of the joint plan, and wall clearance.
+
+The sampler holds the plans of R repeats x N robots as one batch x_t [R * N, H, state] in
+the model's normalised units (row r * N + i is robot i of repeat r). A guide returns the
+term Algorithm 1 adds, scaled by Sigma_t in `NoiseSchedule.step`:
+lambda * grad_i V(X_t), the gradient taken through the unnormaliser, so V sees metres.
+
+V(X) = mean_t V_phi(joint_state(p_t, v_t, target, offsets)) (`mrdiff.critic.trajectory_value`,
+the joint state the formation env's `state()` gives the critic in training). The clearance
+term is the paper's open problem (its critic knows no walls): -sum_t s_t^2 with the shortfall
+s_t = clamp(margin - sdf(p_t), 0, 2 margin) and the maze SDF the R_obs metric uses, so ascent
+pushes states out of the walls' reach.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from mrdiff.critic import Critic, trajectory_value
+from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.maze import Maze
+
+__all__ = ["GuidanceConfig", "JointGuide", "clip_per_state"]
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """How the reverse process is steered; lambda and the window are chosen on `ring`."""
+
+    scale: float = 10.0
+    """lambda: weight of grad V(X_t) in the guided mean mu + lambda Sigma_t grad V (chosen on
+    the `ring` scenario, docs/decisions.md)."""
+    window: float = 1.0
+    """Share of the reverse steps that are guided, the last (least noisy) ones, as MPD does:
+    step t is guided when t < window * T (1: every step). The critic never saw noisy states."""
+    max_gradient: float | None = None
+    """Clip each state's guide term to this norm (normalised units); None: off."""
+    clearance_scale: float = 0.0
+    """Weight of the wall-clearance term (0: value guidance only)."""
+    clearance_margin: float = 0.5
+    """States closer than this to a wall (m) are pushed away."""
+
+    def __post_init__(self) -> None:
+        labels = {"scale": "guidance scale lambda", "clearance_scale": "clearance_scale"}
+        for name in labels:
+            if getattr(self, name) < 0:
+                raise ValueError(f"{labels[name]} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.window <= 1.0:
+            raise ValueError(f"window must be in [0, 1], got {self.window}")
+        if self.max_gradient is not None and self.max_gradient <= 0:
+            raise ValueError(f"max_gradient must be positive or None, got {self.max_gradient}")
+        if self.clearance_margin <= 0:
+            raise ValueError(f"clearance_margin must be positive, got {self.clearance_margin}")
+
+
+def clip_per_state(gradient: torch.Tensor, max_norm: float | None) -> torch.Tensor:
+    """Scale each state's gradient [..., H, state] down to at most max_norm (MPD's clip)."""
+    if max_norm is None:
+        return gradient
+    norm = gradient.norm(dim=-1, keepdim=True)
+    return gradient * (max_norm / norm.clamp_min(max_norm))
+
+
+class JointGuide:
+    """guide(x_t, t) for `TrajectoryDiffusion.sample`: value and clearance gradients."""
+
+    def __init__(
+        self,
+        model: TrajectoryDiffusion,
+        config: GuidanceConfig,
+        *,
+        n_robots: int,
+        critic: Critic | None = None,
+        target: torch.Tensor | None = None,
+        offsets: torch.Tensor | None = None,
+        maze: Maze | None = None,
+    ):
+        if config.scale > 0 and (critic is None or target is None or offsets is None):
+            raise ValueError("value guidance (scale > 0) needs the critic, target and offsets")
+        if config.clearance_scale > 0 and maze is None:
+            raise ValueError("clearance guidance (clearance_scale > 0) needs the maze")
+        if critic is not None and critic.n_agents != n_robots:
+            raise ValueError(
+                f"the critic was trained for {critic.n_agents} robots; this plan has {n_robots}"
+            )
+        self.model, self.config, self.n_robots = model, config, n_robots
+        self.critic, self.maze = critic, maze
+        self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)
+        self.offsets = None if offsets is None else torch.as_tensor(offsets, dtype=torch.float32)
+        self.guided_below = round(config.window * model.config.n_steps)
+
+    def objective(self, x: torch.Tensor) -> torch.Tensor:
+        """lambda V(X) + clearance_scale C(X), summed over repeats, of x [R * N, H, state]."""
+        positions = self.model.unnormalise(x)[..., :2]
+        total = x.new_zeros(())
+        if self.config.scale > 0:
+            joint = positions.reshape(-1, self.n_robots, *positions.shape[1:])  # [R, N, H, 2]
+            value = trajectory_value(self.critic, joint, self.target, self.offsets)
+            total = total + self.config.scale * value.sum()
+        if self.config.clearance_scale > 0:
+            # Capped at 2 margins: noisy early states far outside the arena are not pushed
+            # (an uncapped pull there made the sampler diverge).
+            margin = self.config.clearance_margin
+            shortfall = (margin - self.maze.sdf_torch(positions)).clamp(0.0, 2 * margin)
+            total = total - self.config.clearance_scale * shortfall.square().sum()
+        return total
+
+    def __call__(self, x_t: torch.Tensor, t: int) -> torch.Tensor:
+        idle = self.config.scale == 0 and self.config.clearance_scale == 0
+        if idle or t >= self.guided_below:
+            return torch.zeros_like(x_t)
+        if len(x_t) % self.n_robots:
+            raise ValueError(f"batch {len(x_t)} is not a multiple of {self.n_robots} robots")
+        x = x_t.detach().requires_grad_(True)
+        (gradient,) = torch.autograd.grad(self.objective(x), x)
+        return clip_per_state(gradient, self.config.max_gradient)

@@ -1,0 +1,185 @@
+"""Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+from pydantic import Field
+
+from mrdiff.critic import critic_from_state
+from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.guidance import GuidanceConfig
+from mrdiff.maze import load_maze
+from mrdiff.planning import (
+    METHODS,
+    PlanningConfig,
+    evaluate_plans,
+    joint_positions,
+    load_scenario,
+    plan_scenario,
+    summarise,
+)
+from mrdiff.plots import plot_joint_plans, plot_rates
+from pipeline.assets.coordination import mappo_critic
+from pipeline.assets.diffusion import diffusion_checkpoint
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import load_upstream
+from pipeline.tracking import MlflowTracking
+
+GROUP = "planning"
+
+
+class GuidedPlansConfig(dg.Config):
+    """guided_plans: baseline and value-guided plans; guidance chosen on the `ring` scenario."""
+
+    scenarios: list[str] = Field(
+        ["paper"], description="Shipped scenario names or paths of scenario YAML files."
+    )
+    methods: list[str] = Field(list(METHODS), description=f"Planners to run, of {METHODS}.")
+    repeats: int = Field(10, description="Joint plans per scenario and method.")
+    guidance_scale: float = Field(10.0, description="lambda, the weight of grad V.")
+    guidance_window: float = Field(
+        1.0, description="Share of reverse steps guided (the least noisy ones); 1: all."
+    )
+    max_gradient: float = Field(
+        0.0, description="Clip each state's guide term to this norm (normalised); 0: off."
+    )
+    clearance_scale: float = Field(1.0, description="Wall-clearance weight of guided_clearance.")
+    clearance_margin: float = Field(0.5, description="Clearance (m) below which walls push.")
+    seed: int = Field(0, description="Seed of the shared initial and step noise.")
+
+    def to_library(self) -> PlanningConfig:
+        return PlanningConfig(
+            methods=tuple(self.methods),
+            repeats=self.repeats,
+            guidance=GuidanceConfig(
+                scale=self.guidance_scale,
+                window=self.guidance_window,
+                max_gradient=self.max_gradient or None,
+                clearance_margin=self.clearance_margin,
+            ),
+            clearance_scale=self.clearance_scale,
+            seed=self.seed,
+        )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"pytorch", "parquet", "mlflow"},
+    deps=[diffusion_checkpoint, mappo_critic],
+    description="Decentralised plans of every robot of each scenario from the shared diffusion "
+    "model: baseline, value-guided (Algorithm 1) and value + wall-clearance guided.",
+)
+def guided_plans(
+    context: dg.AssetExecutionContext, config: GuidedPlansConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.to_library()  # bad values fail here, before anything is loaded
+    scenarios = [load_scenario(name) for name in config.scenarios]
+    mazes = {s.name: load_maze(s.maze) for s in scenarios}
+    for scenario in scenarios:
+        scenario.validate(mazes[scenario.name])
+
+    def compute(log):
+        model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
+        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        tables = [plan_scenario(model, critic, s, library_config, mazes[s.name]) for s in scenarios]
+        plans = pd.concat(tables, ignore_index=True)
+        seconds = plans.groupby("method").plan_seconds.first().to_dict()
+        log(0, {f"plan_seconds_{m}": s for m, s in seconds.items()})
+        figures = {}
+        for scenario in scenarios:
+            joint = joint_positions(plans[(plans.scenario == scenario.name) & (plans.repeat == 0)])
+            panels = {method: joint[(scenario.name, method, 0)] for method in config.methods}
+            figures[f"trajectories_{scenario.name}"] = plot_joint_plans(
+                mazes[scenario.name],
+                panels,
+                scenario.goals(),
+                title=f"scenario {scenario.name!r}, repeat 0: the same initial noise per method",
+            )
+        metadata = {
+            "rows": len(plans),
+            "scenarios": [s.name for s in scenarios],
+            "n_robots": [s.n_robots for s in scenarios],
+            **{f"plan_seconds_{m}": s for m, s in seconds.items()},
+        }
+        return StageResult(value=plans, metadata=metadata, figures=figures)
+
+    return materialize(context, mlflow, config=config.model_dump(), compute=compute)
+
+
+def summary_markdown(summary) -> str:
+    """The mean +- std per scenario and method, with the delta to the scenario's baseline."""
+    lines = [
+        "| scenario | method | R_agent % | delta | R_obs % | delta | goal error m | "
+        "min separation m | path m | plan s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in summary.itertuples():
+        lines.append(
+            f"| {row.scenario} | {row.method} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
+            f"| {row.r_agent_delta:+.1f} | {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
+            f"| {row.r_obs_delta:+.1f} | {row.goal_error_m_mean:.1e} "
+            f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
+            f"| {row.plan_seconds_mean:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"parquet", "mlflow"},
+    deps=[guided_plans],
+    description="R_agent, R_obs, goal error, separation, path length and plan time per "
+    "scenario, method and repeat, with the summary against the baseline.",
+)
+def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> dg.Output:
+    def compute(log):
+        metrics = evaluate_plans(load_upstream(context, "guided_plans"))
+        summary = summarise(metrics)
+        flat = {}
+        for row in summary.itertuples():
+            for name in ("r_agent", "r_obs"):
+                prefix = f"{row.scenario}.{row.method}.{name}"
+                flat[f"{prefix}_mean"] = getattr(row, f"{name}_mean")
+                flat[f"{prefix}_std"] = getattr(row, f"{name}_std")
+                flat[f"{prefix}_delta"] = getattr(row, f"{name}_delta")
+        log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
+        figures = {
+            f"rates_{name}": plot_rates(
+                summary[summary.scenario == name], title=f"scenario {name!r}: mean +- std"
+            )
+            for name in summary.scenario.unique()
+        }
+        return StageResult(
+            value=metrics,
+            metadata=flat,
+            figures=figures,
+            tables={"summary": summary_markdown(summary)},
+        )
+
+    return materialize(context, mlflow, config={}, compute=compute)
+
+
+class InterferenceCheckConfig(dg.Config):
+    min_reduction: float = Field(
+        13.6, description="Points by which guided must lower R_agent (the paper's delta)."
+    )
+
+
+@dg.asset_check(asset=metric_table, name="guidance_reduces_interference")
+def guidance_reduces_interference(
+    config: InterferenceCheckConfig, metric_table
+) -> dg.AssetCheckResult:
+    """On every scenario, guided lowers the mean R_agent below baseline by min_reduction."""
+    summary = summarise(metric_table)
+    rows = summary.set_index(["scenario", "method"])
+    deltas = {
+        name: float(rows.loc[(name, "guided"), "r_agent_delta"])
+        for name in summary.scenario.unique()
+        if (name, "guided") in rows.index and (name, "baseline") in rows.index
+    }
+    return dg.AssetCheckResult(
+        passed=bool(deltas) and all(d <= -config.min_reduction for d in deltas.values()),
+        metadata={"r_agent_delta": deltas, "min_reduction": config.min_reduction},
+    )

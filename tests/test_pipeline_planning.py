@@ -1,0 +1,99 @@
+"""guided_plans and metric_table under real Dagster, MLflow and the store, on a tiny profile."""
+
+import dagster as dg
+import pytest
+from mlflow import MlflowClient
+
+from pipeline import home
+from pipeline.assets.coordination import mappo_critic
+from pipeline.assets.diffusion import diffusion_checkpoint
+from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
+from pipeline.assets.single_agent import single_agent_policy, trajectories
+from pipeline.storage import VersionedIOManager, load_latest
+from pipeline.tracking import MlflowTracking
+
+ASSETS = [
+    single_agent_policy,
+    trajectories,
+    diffusion_checkpoint,
+    mappo_critic,
+    guided_plans,
+    metric_table,
+]
+UPSTREAM = {
+    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
+    "trajectories": {
+        "config": {
+            "n_trajectories": 16,
+            "batch": 32,
+            "corner_share": 0.0,
+            "max_failure_share": 0.97,
+        }
+    },
+    "diffusion_checkpoint": {
+        "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
+    },
+    "mappo_critic": {
+        "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}
+    },
+}
+
+
+def run(instance, selection=None, **planning):
+    ops = {**UPSTREAM, "guided_plans": {"config": {"repeats": 2, **planning}}}
+    ops["metric_table_guidance_reduces_interference"] = {"config": {"min_reduction": -100.0}}
+    if selection is not None:  # Dagster accepts config only for the selected ops
+        ops = {k: v for k, v in ops.items() if k in {s.to_user_string() for s in selection}}
+    return dg.materialize(
+        [*ASSETS, guidance_reduces_interference],
+        instance=instance,
+        selection=selection,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={"ops": ops},
+        raise_on_error=False,
+    )
+
+
+def hits(result) -> dict[str, bool]:
+    """asset -> whether its materialisation in this run was a cache hit."""
+    out = {}
+    for asset in ASSETS:
+        name = asset.key.to_user_string()
+        for materialization in result.asset_materializations_for_node(name):
+            out[name] = materialization.metadata["cache_hit"].value
+    return out
+
+
+def test_six_assets_plans_metrics_and_partial_rerun(instance):
+    first = run(instance)
+    assert first.success
+    assert set(hits(first)) == {a.key.to_user_string() for a in ASSETS}
+    plans = load_latest(instance, "guided_plans")
+    metrics = load_latest(instance, "metric_table")
+    assert set(plans.method) == {"baseline", "guided", "guided_clearance"}
+    assert len(plans) == 3 * 2 * 4 * 176  # methods x repeats x robots x H
+    assert len(metrics) == 3 * 2 and (metrics.goal_error_m < 1e-4).all()
+    (table,) = first.asset_materializations_for_node("metric_table")
+    assert "| paper | guided |" in table.metadata["table_summary"].value
+    assert "data:image/png;base64," in table.metadata["figure_rates_paper"].value
+    # MLflow holds the metric summary of the metric_table run.
+    client = MlflowClient(tracking_uri=home.mlflow_tracking_uri())
+    run_id = table.metadata["mlflow_run_id"].value
+    logged = client.get_run(run_id).data.metrics
+    assert logged["paper.baseline.r_agent_mean"] == pytest.approx(
+        metrics[metrics.method == "baseline"].r_agent.mean()
+    )
+    # Changing lambda recomputes guided_plans and metric_table only.
+    second = run(instance, guidance_scale=3.0)
+    assert second.success
+    recomputed = {k for k, hit in hits(second).items() if not hit}
+    assert recomputed == {"guided_plans", "metric_table"}
+    # A bad value fails at the edge with the field's name, before any compute.
+    bad = run(instance, selection=[guided_plans.key], guidance_scale=-1.0)
+    assert not bad.success
+    message = str(bad.failure_data_for_node("guided_plans").error)
+    assert "lambda must be >= 0, got -1.0" in message
+    bad = run(instance, selection=[guided_plans.key], scenarios=["nowhere"])
+    assert "unknown scenario 'nowhere'" in str(bad.failure_data_for_node("guided_plans").error)
+    # What was computed before is still the latest value.
+    assert load_latest(instance, "metric_table").shape == metrics.shape

@@ -1,0 +1,245 @@
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from mrdiff.critic import Critic
+from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.guidance import GuidanceConfig, JointGuide, clip_per_state
+from mrdiff.joint_state import block_dim
+from mrdiff.maze import Maze, load_maze
+from mrdiff.metrics import RHO_AGENT, RHO_OBS, interference
+from mrdiff.planning import (
+    PLAN_SCHEMA,
+    PlanningConfig,
+    Scenario,
+    ScenarioError,
+    evaluate_plans,
+    load_scenario,
+    plan_scenario,
+    summarise,
+)
+
+OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))
+HORIZON = 16
+
+
+def _model(seed: int = 0) -> TrajectoryDiffusion:
+    torch.manual_seed(seed)
+    config = DiffusionConfig(n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
+    low, high = torch.tensor([-15.0, -15.0, -3.0, -3.0]), torch.tensor([15.0, 15.0, 3.0, 3.0])
+    return TrajectoryDiffusion(config, HORIZON, low, high)
+
+
+def _formation_x_critic(n: int = 4) -> Critic:
+    """V(s) = robot 0's formation error along x: (p_0 - centroid - o_0)_x."""
+    critic = Critic(n, hidden=8)
+    linear = torch.nn.Linear(critic.state_dim, 1)
+    with torch.no_grad():
+        linear.weight.zero_()
+        linear.bias.zero_()
+        linear.weight[0, 0] = 1.0  # block 0, feature 0
+    critic.net = linear
+    return critic
+
+
+def test_rates_against_a_hand_count():
+    # Robot 0 rests at the origin; robot 1 is 0.3, 0.6, 0.4, 1.0 m away: 2 of 4 steps close.
+    p0 = np.zeros((4, 2))
+    p1 = np.array([[0.3, 0], [0.6, 0], [0.4, 0], [1.0, 0]])
+    m = interference(np.stack([p0, p1]), np.array([[0, 0], [1.0, 0]]), OPEN)
+    assert m["r_agent"] == pytest.approx(50.0)
+    assert m["min_separation_m"] == pytest.approx(0.3)
+    assert m["goal_error_m"] == pytest.approx(0.0)
+    assert m["path_length_m"] == pytest.approx((0.3 + 0.2 + 0.6) / 2)
+    # A third robot far away is never close: its T_agent is 0, R_agent = 100 (2 + 2 + 0) / 12.
+    p2 = np.full((4, 2), 5.0)
+    m3 = interference(np.stack([p0, p1, p2]), np.zeros((3, 2)), OPEN)
+    assert m3["r_agent"] == pytest.approx(100 * 4 / 12)
+    assert RHO_AGENT == pytest.approx(0.508)
+
+
+def test_wall_grazing_gives_the_hand_computed_r_obs():
+    # Robot 0 is 0.2 m from the right boundary at one of 4 steps (< rho_obs), else far.
+    p0 = np.array([[0.0, 0], [14.8, 0], [10.0, 0], [0.0, 0]])
+    p1 = np.full((4, 2), -5.0)
+    m = interference(np.stack([p0, p1]), np.zeros((2, 2)), OPEN)
+    assert m["r_obs"] == pytest.approx(100 * (1 / 4 + 0) / 2)
+    maze = load_maze("paper")  # and a wall inside the maze: the core's face at x = 3.5
+    grazing = np.array([[[3.5 + RHO_OBS - 0.01, 0.0]] * 4, [[-5.5, 0.0]] * 4])
+    assert interference(grazing, np.zeros((2, 2)), maze)["r_obs"] == pytest.approx(50.0)
+
+
+def test_value_gradient_equals_the_hand_derivative():
+    model, n = _model(), 4
+    critic = _formation_x_critic(n)
+    config = GuidanceConfig(scale=2.0)
+    guide = JointGuide(
+        model, config, n_robots=n, critic=critic, target=torch.zeros(2), offsets=torch.zeros(n, 2)
+    )
+    x = torch.randn(2 * n, HORIZON, 4)
+    gradient = guide(x, 3)
+    # dV/dp_0x = (1 - 1/N) / H, dV/dp_jx = -1 / (N H); times lambda and d p / d x_norm = 15.
+    expected = torch.zeros_like(x)
+    per_robot = torch.tensor([1 - 1 / n] + [-1 / n] * (n - 1)) / HORIZON
+    expected[..., 0] = (2.0 * 15.0 * per_robot.repeat(2))[:, None]
+    torch.testing.assert_close(gradient, expected)
+    assert block_dim(n) == 12
+
+
+def test_one_guided_step_is_mu_plus_lambda_sigma_gradient():
+    model, n, t = _model(), 4, 5
+    critic = _formation_x_critic(n)
+    guide = JointGuide(
+        model,
+        GuidanceConfig(scale=3.0),
+        n_robots=n,
+        critic=critic,
+        target=torch.zeros(2),
+        offsets=torch.zeros(n, 2),
+    )
+    starts, goals = torch.randn(n, 2), torch.randn(n, 2)
+    cond = model.condition(starts, goals)
+    x = model.inpaint(torch.randn(n, HORIZON, 4), cond)
+    noise = torch.randn_like(x)
+    plain = model.reverse_step(x, t, cond, noise)
+    guided = model.reverse_step(x, t, cond, noise, guide)
+    expected = model.schedule.posterior_variance[t] * guide(x, t)
+    free = model._free_mask().bool().expand_as(x)
+    torch.testing.assert_close((guided - plain)[free], expected[free])
+    torch.testing.assert_close(guided[~free], plain[~free])  # re-inpainted
+
+
+def test_window_and_clipping():
+    model = _model()
+    guide = JointGuide(
+        model,
+        GuidanceConfig(scale=1.0, window=0.25),
+        n_robots=4,
+        critic=_formation_x_critic(),
+        target=torch.zeros(2),
+        offsets=torch.zeros(4, 2),
+    )
+    x = torch.randn(4, HORIZON, 4)
+    assert guide(x, 2).abs().sum() == 0  # t >= 0.25 * 8 = 2 is not guided
+    assert guide(x, 1).abs().sum() > 0
+    g = torch.tensor([[[3.0, 4.0], [0.3, 0.4]]])
+    torch.testing.assert_close(clip_per_state(g, 1.0), torch.tensor([[[0.6, 0.8], [0.3, 0.4]]]))
+
+
+def test_clearance_term_pushes_states_away_from_a_wall():
+    model = _model()
+    guide = JointGuide(model, GuidanceConfig(scale=0.0, clearance_scale=1.0), n_robots=2, maze=OPEN)
+    physical = torch.zeros(2, HORIZON, 4)
+    physical[0, :, 0] = 14.8  # 0.2 m from the right boundary: pushed left (-x)
+    gradient = guide(model.normalise(physical), 0)
+    assert (gradient[0, :, 0] < 0).all() and (gradient[0, :, 1:] == 0).all()
+    assert (gradient[1] == 0).all()  # the robot at the centre is far from every wall
+
+
+def test_guidance_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="guidance scale lambda must be >= 0, got -1"):
+        GuidanceConfig(scale=-1)
+    with pytest.raises(ValueError, match=r"window must be in \[0, 1\], got 1.5"):
+        GuidanceConfig(window=1.5)
+    with pytest.raises(ValueError, match="trained for 4 robots; this plan has 3"):
+        JointGuide(
+            _model(),
+            GuidanceConfig(),
+            n_robots=3,
+            critic=_formation_x_critic(4),
+            target=torch.zeros(2),
+            offsets=torch.zeros(3, 2),
+        )
+    with pytest.raises(ValueError, match="methods must be a non-empty subset"):
+        PlanningConfig(methods=("baseline", "magic"))
+
+
+def test_scenario_validation_names_the_robot_and_the_point():
+    maze = load_maze("paper")
+    paper = load_scenario("paper")
+    paper.validate(maze)
+    assert paper.n_robots == 4 and paper.starts()[0].tolist() == [-9.5, -11.0]
+    # Robot 0 starts inside the core [-3.5, 3.5]^2, 1 m from its face.
+    bad = Scenario("bad", start=(-5.5, 0.0), goal=(5.5, 0.0), offsets=((3.0, 0.0), (-1.0, 0.0)))
+    with pytest.raises(ScenarioError, match=r"robot 0's start \(-2.50, 0.00\) is -1.000 m"):
+        bad.validate(maze)
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'; shipped scenarios"):
+        load_scenario("nope")
+    with pytest.raises(ScenarioError, match="scenario file not found"):
+        load_scenario("missing/scenario.yaml")
+
+
+def test_baseline_and_guided_share_their_noise():
+    model, scenario = _model(), load_scenario("paper")
+    critic = _formation_x_critic()
+    unguided = PlanningConfig(
+        methods=("baseline", "guided"), repeats=2, guidance=GuidanceConfig(scale=0.0)
+    )
+    plans = plan_scenario(model, critic, scenario, unguided)
+    base, guided = (plans[plans.method == m][["x", "y"]].to_numpy() for m in ("baseline", "guided"))
+    np.testing.assert_array_equal(base, guided)  # lambda = 0: the very same samples
+    steered = PlanningConfig(
+        methods=("baseline", "guided"), repeats=2, guidance=GuidanceConfig(scale=50.0)
+    )
+    plans = plan_scenario(model, critic, scenario, steered)
+    base2, guided2 = (
+        plans[plans.method == m][["x", "y"]].to_numpy() for m in ("baseline", "guided")
+    )
+    np.testing.assert_array_equal(base, base2)
+    assert np.abs(guided2 - base2).max() > 1e-3
+
+
+def test_custom_maze_and_scenario_files_run_through_planning(tmp_path):
+    (tmp_path / "hall.yaml").write_text(
+        "name: hall\narena: [-6, -3, 6, 3]\nwalls:\n  - [-0.5, -3, 0.5, -1]\n"
+    )
+    (tmp_path / "pass.yaml").write_text(
+        f"name: pass\nmaze: {tmp_path / 'hall.yaml'}\nstart: [-4, 0]\ngoal: [4, 0]\n"
+        "offsets: [[0, 1], [0, -1]]\n"
+    )
+    scenario = load_scenario(tmp_path / "pass.yaml")
+    model, critic = _model(), _formation_x_critic(2)
+    config = PlanningConfig(repeats=3, clearance_scale=1.0)
+    plans = plan_scenario(model, critic, scenario, config)
+    assert set(PLAN_SCHEMA.names) <= set(plans.columns)
+    assert len(plans) == 3 * 3 * 2 * HORIZON  # methods x repeats x robots x H
+    metrics = evaluate_plans(plans)
+    assert len(metrics) == 9 and set(metrics.method) == {"baseline", "guided", "guided_clearance"}
+    assert (metrics.goal_error_m < 1e-5).all()  # the goals are inpainted
+    assert (metrics.r_agent >= 0).all() and (metrics.r_obs <= 100).all()
+    summary = summarise(metrics)
+    assert summary.loc[summary.method == "baseline", "r_agent_delta"].item() == 0.0
+    # Robots start 2 m apart on the hall's axis and a wall stub reaches y = -1.
+    bad = Scenario("stub", start=(0.0, 0.0), goal=(4.0, 0.0), offsets=((0.0, 1.0), (0.0, -1.2)))
+    with pytest.raises(ScenarioError, match="robot 1's start"):
+        plan_scenario(model, critic, bad, config, maze=load_maze(tmp_path / "hall.yaml"))
+
+
+def test_metric_rows_match_the_per_plan_function():
+    model = _model()
+    plans = plan_scenario(
+        model, None, load_scenario("ring"), PlanningConfig(methods=("baseline",), repeats=2)
+    )
+    metrics = evaluate_plans(plans)
+    one = plans[(plans.repeat == 1)].sort_values(["agent", "t"])
+    positions = one[["x", "y"]].to_numpy().reshape(4, HORIZON, 2)
+    expected = interference(positions, load_scenario("ring").goals(), load_maze("paper"))
+    row = metrics[metrics.repeat == 1].iloc[0]
+    for key, value in expected.items():
+        assert row[key] == pytest.approx(value)
+    assert isinstance(plans, pd.DataFrame) and RHO_OBS == pytest.approx(0.254)
+
+
+def test_a_diverging_guide_is_an_error_not_a_zero_rate():
+    model, scenario = _model(), load_scenario("paper")
+    wild = PlanningConfig(
+        methods=("guided_clearance",),
+        repeats=1,
+        guidance=GuidanceConfig(scale=0.0),
+        clearance_scale=1e30,
+    )
+    with pytest.raises(ValueError, match="diverged .* max_gradient"):
+        plan_scenario(model, _formation_x_critic(), scenario, wild)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        interference(np.full((2, 3, 2), np.nan), np.zeros((2, 2)), OPEN)
