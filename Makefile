@@ -52,3 +52,6 @@ ui: install
 bench: install
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/ppo_reference.py
+	$(PY) benchmarks/diffusion_speed.py
+	$(PY) benchmarks/mappo_speed.py
+	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)

@@ -291,7 +291,8 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
 
 
 def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Mean and std per (scenario, method), with each mean's delta to that scenario's baseline."""
+    """Mean and std per (scenario, method), with each rate's delta to that scenario's baseline
+    (points) and its relative change (delta / baseline)."""
     columns = [
         "r_agent",
         "r_obs",
@@ -305,5 +306,8 @@ def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
     summary = summary.reset_index()
     for column in ("r_agent", "r_obs"):
         baseline = summary[summary.method == "baseline"].set_index("scenario")[f"{column}_mean"]
-        summary[f"{column}_delta"] = summary[f"{column}_mean"] - summary.scenario.map(baseline)
+        reference = summary.scenario.map(baseline)
+        summary[f"{column}_delta"] = summary[f"{column}_mean"] - reference
+        # The relative change; NaN where the baseline's rate is 0.
+        summary[f"{column}_relative"] = summary[f"{column}_delta"] / reference.where(reference > 0)
     return summary

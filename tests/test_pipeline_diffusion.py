@@ -3,6 +3,7 @@
 import dagster as dg
 import pytest
 import torch
+from tiny_profile import TINY_OPS
 
 from mrdiff.diffusion.model import from_checkpoint
 from pipeline.assets.diffusion import (
@@ -15,23 +16,8 @@ from pipeline.assets.single_agent import single_agent_policy, trajectories
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
-OPS = {
-    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
-    "trajectories": {
-        "config": {
-            "n_trajectories": 16,
-            "batch": 32,
-            "corner_share": 0.0,
-            "max_failure_share": 0.97,
-        }
-    },
-    "diffusion_checkpoint": {
-        "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
-    },
-    "diffusion_checkpoint_plan_quality": {
-        "config": {"max_wall_contact": 1.0, "max_step_factor": 1000.0}
-    },
-}
+OPS = {k: TINY_OPS[k] for k in ("single_agent_policy", "trajectories")}
+OPS |= {k: TINY_OPS[k] for k in ("diffusion_checkpoint", "diffusion_checkpoint_plan_quality")}
 
 
 def materialise(instance):

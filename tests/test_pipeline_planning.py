@@ -3,10 +3,11 @@
 import dagster as dg
 import pytest
 from mlflow import MlflowClient
+from tiny_profile import TINY_OPS
 
 from pipeline import home
-from pipeline.assets.coordination import mappo_critic
-from pipeline.assets.diffusion import diffusion_checkpoint
+from pipeline.assets.coordination import mappo_critic, mappo_formation_error
+from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
 from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
 from pipeline.assets.single_agent import single_agent_policy, trajectories
 from pipeline.storage import VersionedIOManager, load_latest
@@ -20,32 +21,15 @@ ASSETS = [
     guided_plans,
     metric_table,
 ]
-UPSTREAM = {
-    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
-    "trajectories": {
-        "config": {
-            "n_trajectories": 16,
-            "batch": 32,
-            "corner_share": 0.0,
-            "max_failure_share": 0.97,
-        }
-    },
-    "diffusion_checkpoint": {
-        "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
-    },
-    "mappo_critic": {
-        "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}
-    },
-}
 
 
 def run(instance, selection=None, **planning):
-    ops = {**UPSTREAM, "guided_plans": {"config": {"repeats": 2, **planning}}}
+    ops = {**TINY_OPS, "guided_plans": {"config": {"repeats": 2, **planning}}}
     ops["metric_table_guidance_reduces_interference"] = {"config": {"min_reduction": -100.0}}
     if selection is not None:  # Dagster accepts config only for the selected ops
         ops = {k: v for k, v in ops.items() if k in {s.to_user_string() for s in selection}}
     return dg.materialize(
-        [*ASSETS, guidance_reduces_interference],
+        [*ASSETS, diffusion_plan_quality, mappo_formation_error, guidance_reduces_interference],
         instance=instance,
         selection=selection,
         resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},

@@ -210,6 +210,13 @@ def test_custom_maze_and_scenario_files_run_through_planning(tmp_path):
     assert (metrics.r_agent >= 0).all() and (metrics.r_obs <= 100).all()
     summary = summarise(metrics)
     assert summary.loc[summary.method == "baseline", "r_agent_delta"].item() == 0.0
+    by_method = summary.set_index("method")
+    base = by_method.loc["baseline", "r_agent_mean"]
+    for method in ("guided", "guided_clearance"):
+        mean = metrics[metrics.method == method].r_agent.mean()
+        assert by_method.loc[method, "r_agent_delta"] == pytest.approx(mean - base)
+        if base > 0:
+            assert by_method.loc[method, "r_agent_relative"] == pytest.approx((mean - base) / base)
     # Robots start 2 m apart on the hall's axis and a wall stub reaches y = -1.
     bad = Scenario("stub", start=(0.0, 0.0), goal=(4.0, 0.0), offsets=((0.0, 1.0), (0.0, -1.2)))
     with pytest.raises(ScenarioError, match="robot 1's start"):

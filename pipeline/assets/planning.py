@@ -110,14 +110,15 @@ def guided_plans(
 def summary_markdown(summary) -> str:
     """The mean +- std per scenario and method, with the delta to the scenario's baseline."""
     lines = [
-        "| scenario | method | R_agent % | delta | R_obs % | delta | goal error m | "
+        "| scenario | method | R_agent % | delta | relative | R_obs % | delta | goal error m | "
         "min separation m | path m | plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
         lines.append(
             f"| {row.scenario} | {row.method} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
-            f"| {row.r_agent_delta:+.1f} | {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
+            f"| {row.r_agent_delta:+.1f} | {row.r_agent_relative:+.0%} "
+            f"| {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
             f"| {row.r_obs_delta:+.1f} | {row.goal_error_m_mean:.1e} "
             f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
             f"| {row.plan_seconds_mean:.1f} |"
@@ -144,6 +145,7 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
                 flat[f"{prefix}_mean"] = getattr(row, f"{name}_mean")
                 flat[f"{prefix}_std"] = getattr(row, f"{name}_std")
                 flat[f"{prefix}_delta"] = getattr(row, f"{name}_delta")
+                flat[f"{prefix}_relative"] = getattr(row, f"{name}_relative")
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"rates_{name}": plot_rates(

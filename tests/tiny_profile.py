@@ -1,0 +1,26 @@
+"""Run config of a tiny profile of the upstream stages (seconds each), for pipeline tests.
+
+Untrained-quality models, so the asset checks' thresholds are lifted.
+"""
+
+TINY_OPS = {
+    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
+    "trajectories": {
+        "config": {
+            "n_trajectories": 16,
+            "batch": 32,
+            "corner_share": 0.0,
+            "max_failure_share": 0.97,
+        }
+    },
+    "diffusion_checkpoint": {
+        "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
+    },
+    "diffusion_checkpoint_plan_quality": {
+        "config": {"max_wall_contact": 1.0, "max_step_factor": 1000.0}
+    },
+    "mappo_critic": {
+        "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}
+    },
+    "mappo_critic_formation_error": {"config": {"max_formation_error": 100.0}},
+}
