@@ -81,3 +81,19 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     assert "unknown scenario 'nowhere'" in str(bad.failure_data_for_node("guided_plans").error)
     # What was computed before is still the latest value.
     assert load_latest(instance, "metric_table").shape == metrics.shape
+
+
+def test_an_edited_scenario_file_is_replanned(instance, tmp_path):
+    scenario = tmp_path / "mine.yaml"
+    text = "name: mine\nstart: [-11, -11]\ngoal: [11, 11]\n"
+    text += "offsets: [[1, 0], [-1, 0], [0, 1], [0, -1]]\n"
+    scenario.write_text(text)
+    assert run(instance, scenarios=[str(scenario)]).success
+    again = run(instance, scenarios=[str(scenario)])
+    assert hits(again)["guided_plans"] is True
+    scenario.write_text(text.replace("goal: [11, 11]", "goal: [10, 11]"))
+    edited = run(instance, scenarios=[str(scenario)])
+    assert hits(edited)["guided_plans"] is False
+    plans = load_latest(instance, "guided_plans")
+    assert set(plans.scenario) == {"mine"}
+    assert plans[plans.agent == 0].goal_x.iloc[0] == 11.0  # 10 + the 1 m offset

@@ -1,4 +1,4 @@
-"""Trajectory diffusion: normaliser, epsilon loss with inpainting, DDPM/DDIM samplers, training.
+"""Trajectory diffusion: normaliser, denoising loss with inpainting, DDPM/DDIM samplers, training.
 
 A trajectory is [horizon, state] with state = `columns` of the trajectory table (default
 x, y, vx, vy). The condition c = (start, goal) positions is given to the network and

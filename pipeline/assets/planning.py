@@ -1,5 +1,9 @@
 """Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
 
+import dataclasses
+import hashlib
+import json
+
 import dagster as dg
 import numpy as np
 import pandas as pd
@@ -75,16 +79,24 @@ def guided_plans(
 ) -> dg.Output:
     library_config = config.to_library()  # bad values fail here, before anything is loaded
     scenarios = [load_scenario(name) for name in config.scenarios]
+    names = [s.name for s in scenarios]
+    if len(set(names)) < len(names):
+        raise ValueError(f"scenarios must have distinct names, got {names}")
     mazes = {s.name: load_maze(s.maze) for s in scenarios}
     for scenario in scenarios:
         scenario.validate(mazes[scenario.name])
+    # The cache key must change when a scenario or maze *file* changes, not only its path.
+    resolved = {
+        "scenario_definitions": [dataclasses.asdict(s) for s in scenarios],
+        "maze_digests": {name: maze_digest(maze) for name, maze in mazes.items()},
+    }
 
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
         critic = critic_from_state(load_upstream(context, "mappo_critic"))
         tables = [plan_scenario(model, critic, s, library_config, mazes[s.name]) for s in scenarios]
         plans = pd.concat(tables, ignore_index=True)
-        seconds = plans.groupby("method").plan_seconds.first().to_dict()
+        seconds = plans.groupby("method").plan_seconds.mean().to_dict()
         log(0, {f"plan_seconds_{m}": s for m, s in seconds.items()})
         figures = {}
         for scenario in scenarios:
@@ -104,7 +116,14 @@ def guided_plans(
         }
         return StageResult(value=plans, metadata=metadata, figures=figures)
 
-    return materialize(context, mlflow, config=config.model_dump(), compute=compute)
+    params = {**config.model_dump(), **resolved}
+    return materialize(context, mlflow, config=params, compute=compute)
+
+
+def maze_digest(maze) -> str:
+    """sha256 of a maze's geometry (arena and walls)."""
+    text = json.dumps({"arena": list(maze.arena), "walls": maze.walls.tolist()})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def summary_markdown(summary) -> str:
