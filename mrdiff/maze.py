@@ -36,30 +36,52 @@ class MazeError(ValueError):
     """A maze definition is invalid; the message names the file and the problem."""
 
 
+def shipped_definitions(folder: str) -> list[str]:
+    """Names of the YAML definitions shipped in the package folder ``mrdiff/<folder>``."""
+    root = resources.files("mrdiff") / folder
+    return sorted(p.name.removesuffix(".yaml") for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def read_definition(
+    name_or_path: str | Path,
+    folder: str,
+    *,
+    kind: str,
+    error: type[Exception],
+    unknown: str | None = None,
+) -> tuple[str, str]:
+    """(text, source) of a shipped definition by name or of a YAML file by path.
+
+    Shared by mazes and scenarios; `kind` names the thing in the messages of `error`, and
+    `unknown` (default: kind) what an unknown name is called.
+    """
+    text_path = str(name_or_path)
+    if text_path.endswith((".yaml", ".yml")) or "/" in text_path:
+        path = Path(text_path)
+        if not path.is_file():
+            raise error(f"{kind} file not found: {path}")
+        return path.read_text(), str(path)
+    shipped = shipped_definitions(folder)
+    if text_path not in shipped:
+        raise error(
+            f"unknown {unknown or kind} {text_path!r}; shipped {kind}s: {shipped}, "
+            "or give the path of a .yaml file"
+        )
+    text = (resources.files("mrdiff") / folder / f"{text_path}.yaml").read_text()
+    return text, f"shipped {kind} {text_path!r}"
+
+
 def shipped_mazes() -> list[str]:
     """Names of the mazes shipped as package data."""
-    folder = resources.files("mrdiff") / "mazes"
-    return sorted(
-        p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml")
-    )
+    return shipped_definitions("mazes")
 
 
 def load_maze(name_or_path: str | Path) -> Maze:
     """Load a shipped maze by name (e.g. ``"paper"``) or a maze YAML file by path."""
-    text_path = str(name_or_path)
-    looks_like_path = text_path.endswith((".yaml", ".yml")) or "/" in text_path
-    if looks_like_path:
-        path = Path(text_path)
-        if not path.is_file():
-            raise MazeError(f"maze file not found: {path}")
-        return Maze.from_yaml_text(path.read_text(), source=str(path))
-    if text_path not in shipped_mazes():
-        raise MazeError(
-            f"unknown maze name {text_path!r}; shipped mazes: {shipped_mazes()}, "
-            "or give the path of a .yaml file"
-        )
-    text = (resources.files("mrdiff") / "mazes" / f"{text_path}.yaml").read_text()
-    return Maze.from_yaml_text(text, source=f"shipped maze {text_path!r}")
+    text, source = read_definition(
+        name_or_path, "mazes", kind="maze", error=MazeError, unknown="maze name"
+    )
+    return Maze.from_yaml_text(text, source=source)
 
 
 def _box_sdf_np(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

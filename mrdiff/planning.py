@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -27,7 +26,7 @@ import yaml
 from mrdiff.critic import Critic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance import GuidanceConfig, JointGuide
-from mrdiff.maze import Maze, load_maze
+from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
 from mrdiff.metrics import interference
 from mrdiff.sim.car import ROBOT_RADIUS
 
@@ -105,10 +104,7 @@ class Scenario:
 
 
 def shipped_scenarios() -> list[str]:
-    folder = resources.files("mrdiff") / "scenarios"
-    return sorted(
-        p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml")
-    )
+    return shipped_definitions("scenarios")
 
 
 def _pair(value, where: str) -> tuple[float, float]:
@@ -139,19 +135,8 @@ def scenario_from_dict(raw: dict, *, source: str = "<dict>") -> Scenario:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A shipped scenario by name (``"paper"``, ``"ring"``) or a scenario YAML file by path."""
-    text = str(name_or_path)
-    if text.endswith((".yaml", ".yml")) or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise ScenarioError(f"scenario file not found: {path}")
-        return scenario_from_dict(yaml.safe_load(path.read_text()), source=str(path))
-    if text not in shipped_scenarios():
-        raise ScenarioError(
-            f"unknown scenario {text!r}; shipped scenarios: {shipped_scenarios()}, "
-            "or give the path of a .yaml file"
-        )
-    raw = yaml.safe_load((resources.files("mrdiff") / "scenarios" / f"{text}.yaml").read_text())
-    return scenario_from_dict(raw, source=f"shipped scenario {text!r}")
+    text, source = read_definition(name_or_path, "scenarios", kind="scenario", error=ScenarioError)
+    return scenario_from_dict(yaml.safe_load(text), source=source)
 
 
 @dataclass(frozen=True)
