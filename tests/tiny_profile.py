@@ -24,3 +24,18 @@ TINY_OPS = {
     },
     "mappo_critic_formation_error": {"config": {"max_formation_error": 100.0}},
 }
+
+# TINY_OPS plus the planning stages: the whole six-asset pipeline in ~20 s.
+TINY_PIPELINE_OPS = {
+    **TINY_OPS,
+    "guided_plans": {"config": {"repeats": 2}},
+    "metric_table_guidance_reduces_interference": {"config": {"min_reduction": -100.0}},
+}
+
+
+def write_tiny_config(path):
+    """TINY_PIPELINE_OPS as a run-config YAML file (for the CLI, GraphQL or the UI)."""
+    import yaml
+
+    path.write_text(yaml.safe_dump({"ops": TINY_PIPELINE_OPS}, sort_keys=False))
+    return path
