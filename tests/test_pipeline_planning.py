@@ -76,9 +76,11 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     bad = run(instance, selection=[guided_plans.key], guidance_scale=-1.0)
     assert not bad.success
     message = str(bad.failure_data_for_node("guided_plans").error)
-    assert "lambda must be >= 0, got -1.0" in message
+    assert "guided_plans.config.guidance_scale = -1.0 is not accepted" in message
+    assert "greater than or equal to 0" in message
     bad = run(instance, selection=[guided_plans.key], scenarios=["nowhere"])
-    assert "unknown scenario 'nowhere'" in str(bad.failure_data_for_node("guided_plans").error)
+    message = str(bad.failure_data_for_node("guided_plans").error)
+    assert "guided_plans.config.scenarios = 'nowhere' is not accepted: unknown scenario" in message
     # What was computed before is still the latest value.
     assert load_latest(instance, "metric_table").shape == metrics.shape
 

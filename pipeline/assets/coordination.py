@@ -1,6 +1,7 @@
 """Stage 7: the MAPPO critic of the open-space formation task (the coordination value)."""
 
 import dataclasses
+from typing import ClassVar
 
 import dagster as dg
 import numpy as np
@@ -9,36 +10,45 @@ from pydantic import Field
 from mrdiff.critic import critic_from_state, overlap_preference, separation_rates, value_field
 from mrdiff.plots import plot_robot_curves, plot_value_field
 from mrdiff.rl.mappo import MappoConfig, train_mappo
+from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.tracking import MlflowTracking
 
 GROUP = "coordination"
 
 
-class MappoCriticConfig(dg.Config):
+class MappoCriticConfig(EdgeConfig):
     """mappo_critic: MAPPO on 4 robots in open space; defaults are the paper profile."""
 
-    total_steps: int = Field(2_000_000, description="PPO rows in all (copies x robots x steps).")
-    num_envs: int = Field(64, description="Env copies stepped together (4 robot rows each).")
-    num_steps: int = Field(64, description="Steps per copy between PPO updates.")
-    update_epochs: int = Field(4, description="PPO epochs over each batch.")
-    learning_rate: float = Field(1e-3, description="Adam learning rate (annealed to 0).")
-    hidden: int = Field(128, description="Hidden width of actor and critic.")
-    target_distance_min: float = Field(2.0, description="Shortest start-to-target distance (m).")
+    OP: ClassVar[str] = "mappo_critic"
+
+    total_steps: int = Field(
+        2_000_000, ge=1, description="PPO rows in all (copies x robots x steps)."
+    )
+    num_envs: int = Field(64, ge=1, description="Env copies stepped together (4 robot rows each).")
+    num_steps: int = Field(64, ge=1, description="Steps per copy between PPO updates.")
+    update_epochs: int = Field(4, ge=1, description="PPO epochs over each batch.")
+    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate (annealed to 0).")
+    hidden: int = Field(128, ge=1, description="Hidden width of actor and critic.")
+    target_distance_min: float = Field(
+        2.0, ge=0, description="Shortest start-to-target distance (m)."
+    )
     target_distance_max: float = Field(
-        35.0, description="Longest start-to-target distance (m); the maze scenario needs ~31."
+        35.0, ge=0, description="Longest start-to-target distance (m); the maze scenario needs ~31."
     )
     spawn_spread_min: float = Field(
-        0.0, description="Smallest start spread (x formation offsets): 0 is a crowd."
+        0.0, ge=0, description="Smallest start spread (x formation offsets): 0 is a crowd."
     )
-    spawn_spread_max: float = Field(1.5, description="Largest start spread (x offsets).")
+    spawn_spread_max: float = Field(1.5, ge=0, description="Largest start spread (x offsets).")
     proximity_radius: float = Field(
-        0.75, description="Pairs of robots closer than this (m) are penalised every step."
+        0.75, ge=0, description="Pairs of robots closer than this (m) are penalised every step."
     )
-    max_steps: int = Field(200, description="Episode step limit (0.14 s a step).")
-    seed: int = Field(0, description="Seed of the networks and the training episodes.")
-    eval_episodes: int = Field(128, description="Evaluation episodes (deterministic actions).")
-    eval_seed: int = Field(20_250, description="Seed of the evaluation episodes.")
+    max_steps: int = Field(200, ge=1, description="Episode step limit (0.14 s a step).")
+    seed: int = Field(0, ge=0, description="Seed of the networks and the training episodes.")
+    eval_episodes: int = Field(
+        128, ge=1, description="Evaluation episodes (deterministic actions)."
+    )
+    eval_seed: int = Field(20_250, ge=0, description="Seed of the evaluation episodes.")
 
     def to_library(self) -> MappoConfig:
         # Fields not exposed here (reward weights, PPO's other knobs) keep MappoConfig's.
@@ -94,7 +104,7 @@ def _gradient_figure(stored: dict):
 def mappo_critic(
     context: dg.AssetExecutionContext, config: MappoCriticConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    library_config = config.to_library()
+    library_config = config.library(config.to_library)
 
     def compute(log):
         stored = train_mappo(library_config, log)
@@ -142,9 +152,10 @@ def mappo_critic(
     return materialize(context, mlflow, config=library_config, compute=compute)
 
 
-class MappoCheckConfig(dg.Config):
+class MappoCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "mappo_critic_formation_error"
     max_formation_error: float = Field(
-        0.3, description="Largest mean final formation error (m) on the evaluation episodes."
+        0.3, ge=0, description="Largest mean final formation error (m) on the evaluation episodes."
     )
 
 

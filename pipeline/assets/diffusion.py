@@ -1,17 +1,22 @@
 """Stage 3: the trajectory diffusion model trained on the trajectories asset."""
 
+from typing import Annotated, ClassVar, Literal
+
 import dagster as dg
 import numpy as np
 import torch
+from annotated_types import Ge
 from pydantic import Field
 
 from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.diffusion.unet import check_horizon
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
 from mrdiff.sim.car import SimConfig, car_geometry
 from pipeline.assets.single_agent import trajectories
+from pipeline.edge import EdgeConfig, field_error, upstream_metadata
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
@@ -22,24 +27,32 @@ def max_plan_step(factor: float = 1.5) -> float:
     return factor * car_geometry().top_speed * SimConfig().control_period
 
 
-class DiffusionStageConfig(dg.Config):
+class DiffusionStageConfig(EdgeConfig):
     """diffusion_checkpoint: the Temporal U-Net DDPM; defaults are the paper profile."""
 
-    n_steps: int = Field(256, description="Denoising steps T.")
-    schedule: str = Field("cosine", description="Noise schedule: 'linear' or 'cosine'.")
-    prediction: str = Field(
-        "sample", description="Network target: 'sample' (clean trajectory) or 'epsilon'."
+    OP: ClassVar[str] = "diffusion_checkpoint"
+
+    n_steps: int = Field(256, ge=1, description="Denoising steps T.")
+    schedule: Literal["linear", "cosine"] = Field("cosine", description="Noise schedule.")
+    prediction: Literal["sample", "epsilon"] = Field(
+        "sample", description="Network target: the clean trajectory or the noise."
     )
-    dim: int = Field(16, description="U-Net channels at the first level.")
-    dim_mults: list[int] = Field([1, 2, 4], description="Channel multipliers per level.")
-    epochs: int = Field(40, description="Passes over the trajectories.")
-    batch_size: int = Field(32, description="Trajectories per step.")
-    learning_rate: float = Field(1e-3, description="Adam learning rate.")
-    ema_decay: float = Field(0.99, description="Decay of the sampling weights' average.")
-    seed: int = Field(0, description="Seed of initialisation and batches.")
+    dim: int = Field(16, ge=1, description="U-Net channels at the first level.")
+    dim_mults: list[Annotated[int, Ge(1)]] = Field(
+        [1, 2, 4], min_length=1, description="Channel multipliers per level."
+    )
+    epochs: int = Field(40, ge=1, description="Passes over the trajectories.")
+    batch_size: int = Field(32, ge=1, description="Trajectories per step.")
+    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate.")
+    ema_decay: float = Field(
+        0.99, ge=0, lt=1, description="Decay of the sampling weights' average."
+    )
+    seed: int = Field(0, ge=0, description="Seed of initialisation and batches.")
     maze: str = Field("paper", description="Maze of the held-out evaluation pairs.")
-    eval_pairs: int = Field(100, description="Held-out start/goal pairs for the quality check.")
-    eval_seed: int = Field(7_777, description="Seed of the held-out pairs and their noise.")
+    eval_pairs: int = Field(
+        100, ge=1, description="Held-out start/goal pairs for the quality check."
+    )
+    eval_seed: int = Field(7_777, ge=0, description="Seed of the held-out pairs and their noise.")
 
     def to_library(self) -> DiffusionConfig:
         return DiffusionConfig(
@@ -78,7 +91,14 @@ def held_out_quality(model, maze_name: str, n: int, seed: int) -> tuple[dict, tu
 def diffusion_checkpoint(
     context: dg.AssetExecutionContext, config: DiffusionStageConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    library_config = config.to_library()
+    library_config = config.library(config.to_library)
+    config.checked_maze("maze")  # the evaluation maze, checked before the training it follows
+    horizon = upstream_metadata(context, "trajectories", "horizon")
+    if horizon is not None:
+        try:
+            check_horizon(horizon, library_config.dim_mults)
+        except ValueError as exc:
+            raise field_error("trajectories", "horizon", horizon, str(exc)) from None
 
     def compute(log):
         table = load_upstream(context, "trajectories")
@@ -115,11 +135,14 @@ def diffusion_checkpoint(
     return materialize(context, mlflow, config=config.model_dump(), compute=compute)
 
 
-class DiffusionCheckConfig(dg.Config):
+class DiffusionCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "diffusion_checkpoint_plan_quality"
     max_wall_contact: float = Field(
-        0.05, description="Largest share of timesteps within rho_obs of a wall."
+        0.05, ge=0, le=1, description="Largest share of timesteps within rho_obs of a wall."
     )
-    max_step_factor: float = Field(1.5, description="Largest step, in top speed x control period.")
+    max_step_factor: float = Field(
+        1.5, gt=0, description="Largest step, in top speed x control period."
+    )
 
 
 # Not blocking: the plans fall short of the step target today (docs/decisions.md), and the

@@ -3,19 +3,23 @@
 import dataclasses
 import hashlib
 import json
+from typing import ClassVar
 
 import dagster as dg
 import numpy as np
 import pandas as pd
+import pydantic
 from pydantic import Field
 
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.guidance import GuidanceConfig
-from mrdiff.maze import load_maze
+from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import (
     METHODS,
     PlanningConfig,
+    Scenario,
+    ScenarioError,
     evaluate_plans,
     joint_positions,
     load_scenario,
@@ -25,6 +29,7 @@ from mrdiff.planning import (
 from mrdiff.plots import plot_joint_plans, plot_rates
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
+from pipeline.edge import EdgeConfig, field_error
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
@@ -32,24 +37,41 @@ from pipeline.tracking import MlflowTracking
 GROUP = "planning"
 
 
-class GuidedPlansConfig(dg.Config):
+class GuidedPlansConfig(EdgeConfig):
     """guided_plans: baseline and value-guided plans; guidance chosen on the `ring` scenario."""
 
+    OP: ClassVar[str] = "guided_plans"
+
     scenarios: list[str] = Field(
-        ["paper"], description="Shipped scenario names or paths of scenario YAML files."
+        ["paper"],
+        min_length=1,
+        description="Shipped scenario names or paths of scenario YAML files.",
     )
-    methods: list[str] = Field(list(METHODS), description=f"Planners to run, of {METHODS}.")
-    repeats: int = Field(10, description="Joint plans per scenario and method.")
-    guidance_scale: float = Field(10.0, description="lambda, the weight of grad V.")
+    methods: list[str] = Field(
+        list(METHODS), min_length=1, description=f"Planners to run, of {METHODS}."
+    )
+    repeats: int = Field(10, ge=1, description="Joint plans per scenario and method.")
+    guidance_scale: float = Field(10.0, ge=0, description="lambda, the weight of grad V.")
     guidance_window: float = Field(
-        1.0, description="Share of reverse steps guided (the least noisy ones); 1: all."
+        1.0, ge=0, le=1, description="Share of reverse steps guided (the least noisy ones); 1: all."
     )
     max_gradient: float = Field(
-        0.0, description="Clip each state's guide term to this norm (normalised); 0: off."
+        0.0, ge=0, description="Clip each state's guide term to this norm (normalised); 0: off."
     )
-    clearance_scale: float = Field(1.0, description="Wall-clearance weight of guided_clearance.")
-    clearance_margin: float = Field(0.5, description="Clearance (m) below which walls push.")
-    seed: int = Field(0, description="Seed of the shared initial and step noise.")
+    clearance_scale: float = Field(
+        1.0, ge=0, description="Wall-clearance weight of guided_clearance."
+    )
+    clearance_margin: float = Field(0.5, gt=0, description="Clearance (m) below which walls push.")
+    seed: int = Field(0, ge=0, description="Seed of the shared initial and step noise.")
+
+    @pydantic.field_validator("methods")
+    @classmethod
+    def _known_methods(cls, methods: list[str]) -> list[str]:
+        # A list of Literal is not a Dagster config type; the check is here instead.
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
+        return methods
 
     def to_library(self) -> PlanningConfig:
         return PlanningConfig(
@@ -77,14 +99,8 @@ class GuidedPlansConfig(dg.Config):
 def guided_plans(
     context: dg.AssetExecutionContext, config: GuidedPlansConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    library_config = config.to_library()  # bad values fail here, before anything is loaded
-    scenarios = [load_scenario(name) for name in config.scenarios]
-    names = [s.name for s in scenarios]
-    if len(set(names)) < len(names):
-        raise ValueError(f"scenarios must have distinct names, got {names}")
-    mazes = {s.name: load_maze(s.maze) for s in scenarios}
-    for scenario in scenarios:
-        scenario.validate(mazes[scenario.name])
+    library_config = config.library(config.to_library)  # before anything is loaded
+    scenarios, mazes = checked_scenarios(config.scenarios)
     # The cache key must change when a scenario or maze *file* changes, not only its path.
     resolved = {
         "scenario_definitions": [dataclasses.asdict(s) for s in scenarios],
@@ -118,6 +134,25 @@ def guided_plans(
 
     params = {**config.model_dump(), **resolved}
     return materialize(context, mlflow, config=params, compute=compute)
+
+
+def checked_scenarios(entries: list[str]) -> tuple[list[Scenario], dict[str, Maze]]:
+    """The scenarios and their mazes, each start and goal checked free, before any compute."""
+    scenarios, mazes = [], {}
+    for entry in entries:
+        try:
+            scenario = load_scenario(entry)
+            maze = load_maze(scenario.maze)
+            scenario.validate(maze)
+        except (ScenarioError, MazeError) as exc:
+            raise field_error("guided_plans", "scenarios", entry, str(exc)) from None
+        if scenario.name in mazes:
+            names = [s.name for s in scenarios]
+            accepted = f"scenario names must be distinct; {scenario.name!r} is already {names}"
+            raise field_error("guided_plans", "scenarios", entry, accepted)
+        scenarios.append(scenario)
+        mazes[scenario.name] = maze
+    return scenarios, mazes
 
 
 def maze_digest(maze) -> str:
@@ -182,9 +217,15 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
     return materialize(context, mlflow, config={}, compute=compute)
 
 
-class InterferenceCheckConfig(dg.Config):
+class InterferenceCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "metric_table_guidance_reduces_interference"
+
     min_reduction: float = Field(
-        13.6, description="Points by which guided must lower R_agent (the paper's delta)."
+        13.6,
+        ge=-100,
+        le=100,
+        description="Points by which guided must lower R_agent (the paper's delta); "
+        "negative: the check only reports.",
     )
 
 

@@ -1,5 +1,7 @@
 """Stage 1 and 2: the single-agent PPO policy in the maze and its trajectory dataset."""
 
+from typing import ClassVar
+
 import dagster as dg
 import numpy as np
 from pydantic import Field
@@ -10,6 +12,7 @@ from mrdiff.maze import load_maze
 from mrdiff.plots import plot_coverage, plot_curve, plot_histogram
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
+from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
@@ -17,18 +20,22 @@ from pipeline.tracking import MlflowTracking
 GROUP = "single_agent"
 
 
-class PolicyConfig(dg.Config):
+class PolicyConfig(EdgeConfig):
     """single_agent_policy: PPO in the maze; defaults are the paper profile."""
 
+    OP: ClassVar[str] = "single_agent_policy"
+
     maze: str = Field("paper", description="Shipped maze name or path of a maze YAML file.")
-    total_steps: int = Field(400_000, description="PPO env steps in all.")
-    num_envs: int = Field(64, description="Env copies stepped together.")
-    num_steps: int = Field(64, description="Steps per copy between PPO updates.")
-    learning_rate: float = Field(1e-3, description="Adam learning rate (annealed to 0).")
-    hidden: int = Field(128, description="Hidden width of actor and critic.")
-    seed: int = Field(0, description="Seed of the networks and the training episodes.")
-    eval_pairs: int = Field(200, description="Held-out start/goal pairs for the success rate.")
-    eval_seed: int = Field(20_240, description="Seed of the held-out pairs.")
+    total_steps: int = Field(400_000, ge=1, description="PPO env steps in all.")
+    num_envs: int = Field(64, ge=1, description="Env copies stepped together.")
+    num_steps: int = Field(64, ge=1, description="Steps per copy between PPO updates.")
+    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate (annealed to 0).")
+    hidden: int = Field(128, ge=1, description="Hidden width of actor and critic.")
+    seed: int = Field(0, ge=0, description="Seed of the networks and the training episodes.")
+    eval_pairs: int = Field(
+        200, ge=1, description="Held-out start/goal pairs for the success rate."
+    )
+    eval_seed: int = Field(20_240, ge=0, description="Seed of the held-out pairs.")
 
     def to_library(self) -> MazePolicyConfig:
         return MazePolicyConfig(
@@ -56,7 +63,8 @@ class PolicyConfig(dg.Config):
 def single_agent_policy(
     context: dg.AssetExecutionContext, config: PolicyConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    library_config = config.to_library()
+    config.checked_maze("maze")  # an unknown name or a missing file fails before any compute
+    library_config = config.library(config.to_library)
 
     def compute(log):
         stored = train_maze_policy(library_config, log)
@@ -83,18 +91,25 @@ def single_agent_policy(
     return materialize(context, mlflow, config=library_config, compute=compute)
 
 
-class TrajectoriesConfig(dg.Config):
+class TrajectoriesConfig(EdgeConfig):
     """trajectories: rollouts of the policy; defaults are the paper profile."""
 
-    n_trajectories: int = Field(2_800, description="Successful trajectories to keep.")
-    horizon: int = Field(176, description="States per trajectory, H.")
-    batch: int = Field(256, description="Episodes rolled out together.")
+    OP: ClassVar[str] = "trajectories"
+
+    n_trajectories: int = Field(2_800, ge=1, description="Successful trajectories to keep.")
+    horizon: int = Field(176, ge=2, description="States per trajectory, H.")
+    batch: int = Field(256, ge=1, description="Episodes rolled out together.")
     corner_share: float = Field(
-        0.25, description="Share of episodes between the lower-left and upper-right rooms."
+        0.25,
+        ge=0,
+        le=1,
+        description="Share of episodes between the lower-left and upper-right rooms.",
     )
     stochastic: bool = Field(True, description="Sample actions (diverse data) or take the mean.")
-    max_failure_share: float = Field(0.5, description="Stop with an error above this.")
-    seed: int = Field(0, description="Seed of the start/goal pairs and the actions.")
+    max_failure_share: float = Field(
+        0.5, ge=0, le=1, description="Stop with an error above this failure share."
+    )
+    seed: int = Field(0, ge=0, description="Seed of the start/goal pairs and the actions.")
 
     def to_library(self) -> TrajectoryConfig:
         return TrajectoryConfig(
@@ -119,7 +134,7 @@ class TrajectoriesConfig(dg.Config):
 def trajectories(
     context: dg.AssetExecutionContext, config: TrajectoriesConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    library_config = config.to_library()
+    library_config = config.library(config.to_library)
 
     def compute(log):
         policy = load_upstream(context, "single_agent_policy")
@@ -146,8 +161,11 @@ def trajectories(
     return materialize(context, mlflow, config=library_config, compute=compute)
 
 
-class PolicyCheckConfig(dg.Config):
-    min_success: float = Field(0.9, description="Held-out success rate the policy must reach.")
+class PolicyCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "single_agent_policy_held_out_success"
+    min_success: float = Field(
+        0.9, ge=0, le=1, description="Held-out success rate the policy must reach."
+    )
 
 
 @dg.asset_check(asset=single_agent_policy, blocking=True, name="held_out_success")

@@ -1,0 +1,68 @@
+"""Config validation at the edge: a bad value fails as one line, before any compute.
+
+Every stage's Dagster ``Config`` derives from ``EdgeConfig``. Its fields declare what they
+accept (``Literal`` choices, which Dagster checks before a run is even launched, and
+pydantic bounds such as ``ge=0``, checked when the step builds its config); a value out of
+bounds raises ``ConfigFieldError`` naming the op, the field, the value and what is accepted.
+Checks that need more than one field or a file (a maze name, a horizon against the U-Net)
+go through the helpers below, which name the field the same way.
+"""
+
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
+
+import dagster as dg
+import pydantic
+
+from mrdiff.maze import Maze, MazeError, load_maze
+
+T = TypeVar("T")
+
+
+class ConfigFieldError(ValueError):
+    """A config value that is not accepted; the message names op, field and what is accepted."""
+
+
+def field_error(op: str, field: str, value: Any, accepted: str) -> ConfigFieldError:
+    return ConfigFieldError(f"{op}.config.{field} = {value!r} is not accepted: {accepted}")
+
+
+class EdgeConfig(dg.Config):
+    """A stage config whose out-of-bounds values fail as one ``ConfigFieldError`` line."""
+
+    OP: ClassVar[str] = ""
+    """The op (asset or check) this config belongs to, as it is named in run-config YAML."""
+
+    def __init__(self, **data: Any):
+        try:
+            super().__init__(**data)
+        except pydantic.ValidationError as exc:
+            first = exc.errors()[0]
+            field = ".".join(str(part) for part in first["loc"]) or "(config)"
+            more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+            message = first["msg"][0].lower() + first["msg"][1:]
+            raise field_error(self.OP, field, first.get("input"), message + more) from None
+
+    def library(self, build: Callable[[], T]) -> T:
+        """``build()`` (the mrdiff config); its ValueError becomes this op's config error."""
+        try:
+            return build()
+        except ValueError as exc:
+            raise ConfigFieldError(f"{self.OP}.config: {exc}") from None
+
+    def checked_maze(self, field: str) -> Maze:
+        """The maze that ``field`` names (shipped name or YAML path), loaded before compute."""
+        value = getattr(self, field)
+        try:
+            return load_maze(value)
+        except MazeError as exc:
+            raise field_error(self.OP, field, value, str(exc)) from None
+
+
+def upstream_metadata(context: dg.AssetExecutionContext, asset: str, key: str) -> Any:
+    """A value of the latest materialisation's metadata of ``asset``, or None."""
+    event = context.instance.get_latest_materialization_event(dg.AssetKey(asset))
+    if event is None or event.asset_materialization is None:
+        return None
+    entry = event.asset_materialization.metadata.get(key)
+    return None if entry is None else entry.value

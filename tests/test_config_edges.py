@@ -1,0 +1,187 @@
+"""Config validated at the edge: one line naming op, field and what is accepted, no compute."""
+
+import annotated_types
+import dagster as dg
+import pytest
+from mlflow import MlflowClient
+
+from pipeline import home
+from pipeline.assets.coordination import MappoCheckConfig, MappoCriticConfig
+from pipeline.assets.diffusion import (
+    DiffusionCheckConfig,
+    DiffusionStageConfig,
+    diffusion_checkpoint,
+)
+from pipeline.assets.planning import GuidedPlansConfig, InterferenceCheckConfig, guided_plans
+from pipeline.assets.single_agent import (
+    PolicyCheckConfig,
+    PolicyConfig,
+    TrajectoriesConfig,
+    single_agent_policy,
+)
+from pipeline.definitions import defs
+from pipeline.edge import ConfigFieldError, EdgeConfig
+from pipeline.storage import VersionedIOManager
+from pipeline.tracking import MlflowTracking
+
+CONFIGS = [
+    PolicyConfig,
+    PolicyCheckConfig,
+    TrajectoriesConfig,
+    DiffusionStageConfig,
+    DiffusionCheckConfig,
+    MappoCriticConfig,
+    MappoCheckConfig,
+    GuidedPlansConfig,
+    InterferenceCheckConfig,
+]
+
+
+@pytest.mark.parametrize(
+    ("config", "field", "value", "accepted"),
+    [
+        (PolicyConfig, "total_steps", 0, "greater than or equal to 1"),
+        (PolicyConfig, "learning_rate", 0.0, "greater than 0"),
+        (PolicyCheckConfig, "min_success", 1.5, "less than or equal to 1"),
+        (TrajectoriesConfig, "horizon", 1, "greater than or equal to 2"),
+        (TrajectoriesConfig, "corner_share", -0.1, "greater than or equal to 0"),
+        (DiffusionStageConfig, "ema_decay", 1.0, "less than 1"),
+        (DiffusionStageConfig, "dim_mults", [], "at least 1 item"),
+        (DiffusionStageConfig, "schedule", "cubic", "'linear' or 'cosine'"),
+        (MappoCriticConfig, "num_envs", -3, "greater than or equal to 1"),
+        (GuidedPlansConfig, "guidance_scale", -1.0, "greater than or equal to 0"),
+        (GuidedPlansConfig, "guidance_window", 2.0, "less than or equal to 1"),
+        (
+            GuidedPlansConfig,
+            "methods",
+            ["greedy"],
+            "accepted: ['baseline', 'guided', 'guided_clearance']",
+        ),
+        (GuidedPlansConfig, "repeats", 0, "greater than or equal to 1"),
+    ],
+)
+def test_a_value_out_of_bounds_is_one_line_naming_op_and_field(config, field, value, accepted):
+    with pytest.raises(ConfigFieldError) as info:
+        config(**{field: value})
+    message = str(info.value)
+    assert message.startswith(f"{config.OP}.config.{field}")
+    assert f"= {value!r}" in message or f"= {value[0]!r}" in message
+    assert accepted in message and "\n" not in message
+
+
+def test_every_numeric_field_of_every_stage_declares_its_bounds():
+    """A new knob without bounds would fail deep inside numpy or torch, not at the edge."""
+    for config in CONFIGS:
+        assert issubclass(config, EdgeConfig) and config.OP, config
+        for name, info in config.model_fields.items():
+            if info.annotation in (int, float):
+                bounds = [m for m in info.metadata if isinstance(m, annotated_types.BaseMetadata)]
+                assert bounds, f"{config.__name__}.{name} has no bounds"
+
+
+def test_each_config_names_an_op_of_the_code_location():
+    ops = {key.to_user_string() for key in defs.resolve_asset_graph().get_all_asset_keys()}
+    ops |= {
+        f"{check.asset_key.to_user_string()}_{check.name}"
+        for check in defs.resolve_asset_graph().asset_check_keys
+    }
+    assert {config.OP for config in CONFIGS} <= ops
+
+
+def test_cross_field_errors_of_the_library_name_the_op():
+    with pytest.raises(ConfigFieldError, match=r"^mappo_critic\.config: target_distance"):
+        config = MappoCriticConfig(target_distance_min=30.0, target_distance_max=5.0)
+        config.library(config.to_library)
+
+
+@pytest.mark.parametrize(
+    ("maze", "accepted"),
+    [
+        (
+            "nowhere",
+            "unknown maze name 'nowhere'; shipped mazes: ['paper'], or give the path of a "
+            ".yaml file",
+        ),
+        ("/no/such/maze.yaml", "maze file not found: /no/such/maze.yaml"),
+    ],
+)
+def test_an_unknown_or_missing_maze_fails_before_training(maze, accepted):
+    config = PolicyConfig(maze=maze)
+    with pytest.raises(ConfigFieldError) as info:
+        config.checked_maze("maze")
+    assert str(info.value) == (
+        f"single_agent_policy.config.maze = {maze!r} is not accepted: {accepted}"
+    )
+
+
+def materialize(instance, assets, ops, selection=None):
+    return dg.materialize(
+        assets,
+        instance=instance,
+        selection=selection,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={"ops": ops},
+        raise_on_error=False,
+    )
+
+
+def mlflow_runs() -> list:
+    client = MlflowClient(tracking_uri=home.mlflow_tracking_uri())
+    experiment = client.get_experiment_by_name("mrdiff")
+    return [] if experiment is None else client.search_runs([experiment.experiment_id])
+
+
+def test_a_bad_value_in_a_run_fails_the_step_before_compute(instance):
+    result = materialize(
+        instance, [single_agent_policy], {"single_agent_policy": {"config": {"maze": "nowhere"}}}
+    )
+    assert not result.success
+    error = result.failure_data_for_node("single_agent_policy").error
+    assert error.cause.cls_name == "ConfigFieldError"
+    assert "single_agent_policy.config.maze = 'nowhere'" in error.cause.message
+    assert mlflow_runs() == []  # no MLflow run opened, nothing stored
+    assert not (home.store_root() / "single_agent_policy").exists()
+
+
+def test_a_choice_outside_a_literal_is_refused_before_the_run_starts(instance):
+    with pytest.raises(dg.DagsterInvalidConfigError) as info:
+        materialize(
+            instance,
+            [diffusion_checkpoint],
+            {"diffusion_checkpoint": {"config": {"prediction": "velocity"}}},
+        )
+    assert "root:ops:diffusion_checkpoint:config:prediction" in str(info.value)
+    assert "Literal['sample', 'epsilon']" in str(info.value)
+    assert instance.get_runs() == []
+
+
+def test_a_horizon_the_unet_cannot_take_fails_before_training(instance):
+    instance.report_runless_asset_event(
+        dg.AssetMaterialization("trajectories", metadata={"horizon": 175})
+    )
+    result = materialize(
+        instance,
+        [diffusion_checkpoint],
+        {"diffusion_checkpoint": {"config": {"dim_mults": [1, 2, 4]}}},
+    )
+    assert not result.success
+    message = result.failure_data_for_node("diffusion_checkpoint").error.cause.message
+    assert "trajectories.config.horizon = 175 is not accepted" in message
+    assert "must be a multiple of 4" in message
+    assert mlflow_runs() == []
+
+
+def test_a_start_inside_a_wall_names_the_scenario_entry(instance, tmp_path):
+    scenario = tmp_path / "walled.yaml"
+    # Robot 1 starts 1 m left of x = -15: outside the arena, in the outer wall.
+    scenario.write_text(
+        "name: walled\nstart: [-15, -11]\ngoal: [11, 11]\n"
+        "offsets: [[1, 0], [-1, 0], [0, 1], [0, -1]]\n"
+    )
+    ops = {"guided_plans": {"config": {"scenarios": [str(scenario)]}}}
+    result = materialize(instance, [guided_plans], ops)
+    assert not result.success
+    message = result.failure_data_for_node("guided_plans").error.cause.message
+    assert f"guided_plans.config.scenarios = {str(scenario)!r} is not accepted" in message
+    assert "robot 1's start (-16.00, -11.00)" in message and "0.254 m of clearance" in message
+    assert mlflow_runs() == []
