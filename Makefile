@@ -9,7 +9,7 @@ export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
 export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
 MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}
 
-.PHONY: install test lint run smoke ui bench
+.PHONY: install test lint run smoke rerun-stale ui bench
 
 # The CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -40,6 +40,17 @@ smoke: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	status=0; $(VENV)/bin/dagster asset materialize -m pipeline --select '*' \
 		-c configs/smoke.yaml || status=$$?; $(PY) -m pipeline.summary; exit $$status
+
+# Rematerialise exactly the unsynced assets (a changed code_version, an upstream newer
+# than the last run) and what depends on them; `python -m pipeline.stale` says why.
+PROFILE ?= configs/paper.yaml
+rerun-stale: install
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	@selection=$$($(PY) -m pipeline.stale --selection); \
+	if [ -z "$$selection" ]; then echo "every asset is in sync"; exit 0; fi; \
+	echo "rerunning $$selection"; status=0; \
+	$(VENV)/bin/dagster asset materialize -m pipeline --select "$$selection" \
+		-c $(PROFILE) || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
 ui: install

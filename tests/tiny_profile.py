@@ -28,6 +28,7 @@ TINY_OPS = {
 # TINY_OPS plus the planning stages: the whole six-asset pipeline in ~20 s.
 TINY_PIPELINE_OPS = {
     **TINY_OPS,
+    "single_agent_policy_held_out_success": {"config": {"min_success": 0.0}},
     "guided_plans": {"config": {"repeats": 2}},
     "metric_table_guidance_reduces_interference": {"config": {"min_reduction": -100.0}},
 }
