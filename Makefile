@@ -9,7 +9,7 @@ export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
 export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
 MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}
 
-.PHONY: install test lint run smoke rerun-stale ui bench
+.PHONY: install test lint run smoke rerun-stale sweep ui bench
 
 # The CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -52,13 +52,19 @@ rerun-stale: install
 	$(VENV)/bin/dagster asset materialize -m pipeline --select "$$selection" \
 		-c $(PROFILE) || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
+# The lambda sweep on the validation scenario: every partition of lambda_sweep as its own run,
+# two at a time, then lambda_sweep_summary (needs diffusion_checkpoint and mappo_critic).
+sweep: install
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	$(PY) -m pipeline.sweeps --workers 2
+
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
 ui: install
 	mkdir -p $(DAGSTER_HOME) $(MRDIFF_HOME)/mlartifacts && touch $(DAGSTER_HOME)/dagster.yaml
 	trap 'kill 0' EXIT; \
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri "$(MLFLOW_URI)" \
 		--default-artifact-root "file://$(MRDIFF_HOME)/mlartifacts" & \
-	$(VENV)/bin/dagster dev -m pipeline -h 127.0.0.1 -p 3000
+	$(VENV)/bin/dagster dev -w workspace.yaml -h 127.0.0.1 -p 3000
 
 bench: install
 	$(PY) benchmarks/env_throughput.py

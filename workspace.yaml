@@ -1,2 +1,3 @@
 load_from:
   - python_module: pipeline
+  - python_module: pipeline.sweeps

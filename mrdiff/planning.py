@@ -44,6 +44,8 @@ __all__ = [
     "plan_scenario",
     "evaluate_plans",
     "PLAN_SCHEMA",
+    "sweep_summary",
+    "choose_guidance_scale",
 ]
 
 Method = Literal["baseline", "guided", "guided_clearance"]
@@ -296,3 +298,26 @@ def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
         # The relative change; NaN where the baseline's rate is 0.
         summary[f"{column}_relative"] = summary[f"{column}_delta"] / reference.where(reference > 0)
     return summary
+
+
+def sweep_summary(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std of R_agent and R_obs per ``guidance_scale`` of a lambda sweep's metric
+    rows, with each mean's delta to lambda = 0 (no guidance: the baseline)."""
+    if not (metrics.guidance_scale == 0).any():
+        raise ValueError("the sweep needs its lambda = 0 rows (the baseline) to take deltas")
+    summary = metrics.groupby("guidance_scale")[["r_agent", "r_obs"]].agg(["mean", "std"])
+    summary.columns = [f"{c}_{stat}" for c, stat in summary.columns]
+    summary = summary.reset_index().sort_values("guidance_scale", ignore_index=True)
+    base = summary[summary.guidance_scale == 0].iloc[0]
+    for rate in ("r_agent", "r_obs"):
+        summary[f"{rate}_delta"] = summary[f"{rate}_mean"] - base[f"{rate}_mean"]
+    return summary
+
+
+def choose_guidance_scale(summary: pd.DataFrame, *, max_obs_rise: float) -> float:
+    """The lambda with the largest R_agent drop whose R_obs rise stays within max_obs_rise
+    points (the criterion of docs/decisions.md); 0 when no lambda lowers R_agent."""
+    allowed = summary[(summary.r_obs_delta <= max_obs_rise) & (summary.r_agent_delta < 0)]
+    if allowed.empty:
+        return 0.0
+    return float(allowed.sort_values(["r_agent_delta", "guidance_scale"]).iloc[0].guidance_scale)

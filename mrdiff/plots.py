@@ -285,3 +285,25 @@ def plot_rates(summary, *, title: str) -> Figure:
     fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
+    """R_agent and R_obs (mean +- std) against lambda, from `sweep_summary`; chosen marked."""
+    fig = Figure(figsize=(8, 4), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    scales = summary["guidance_scale"].to_numpy(float)
+    for ax, name, label in zip(
+        axes, ("r_agent", "r_obs"), ("R_agent (%)", "R_obs (%)"), strict=True
+    ):
+        means, stds = summary[f"{name}_mean"], summary[f"{name}_std"].fillna(0.0)
+        ax.errorbar(scales, means, yerr=stds, marker="o", capsize=4)
+        ax.axvline(chosen, color="C3", linestyle="--", label=f"chosen lambda = {chosen:g}")
+        ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlabel("lambda")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -6,8 +6,11 @@ import dagster as dg
 from pipeline.definitions import defs
 
 
-def test_code_location_loads():
+def test_code_locations_load():
+    from pipeline.sweeps import defs as sweep_defs
+
     dg.Definitions.validate_loadable(defs)
+    dg.Definitions.validate_loadable(sweep_defs)
 
 
 def test_library_imports_neither_orchestrator_nor_tracker():
@@ -19,3 +22,19 @@ def test_library_imports_neither_orchestrator_nor_tracker():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_every_asset_says_what_it_is_who_owns_it_and_what_it_is_made_of():
+    from pipeline.sweeps import defs as sweep_defs
+
+    for location in (defs, sweep_defs):
+        graph = location.resolve_asset_graph()
+        for key in graph.get_all_asset_keys():
+            node = graph.get(key)
+            if not node.is_materializable:
+                continue  # the sweeps location's references to the main assets
+            name = key.to_user_string()
+            assert node.description and len(node.description) > 40, name
+            assert node.owners == ["team:mrdiff"], name
+            assert "mlflow" in node.kinds and node.kinds & {"pytorch", "parquet"}, name
+            assert node.group_name != "default", name

@@ -96,6 +96,7 @@ def _gradient_figure(stored: dict):
 
 @dg.asset(
     code_version="1",
+    owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "mlflow"},
     description="MAPPO's centralised critic V(s) of 4 robots in formation in open space "

@@ -82,6 +82,7 @@ def held_out_quality(model, maze_name: str, n: int, seed: int) -> tuple[dict, tu
 
 @dg.asset(
     code_version="2",
+    owners=["team:mrdiff"],
     group_name="diffusion",
     kinds={"pytorch", "mlflow"},
     deps=[trajectories],

@@ -90,6 +90,7 @@ class GuidedPlansConfig(EdgeConfig):
 
 @dg.asset(
     code_version="1",
+    owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},
     deps=[diffusion_checkpoint, mappo_critic],
@@ -136,8 +137,11 @@ def guided_plans(
     return materialize(context, mlflow, config=params, compute=compute)
 
 
-def checked_scenarios(entries: list[str]) -> tuple[list[Scenario], dict[str, Maze]]:
-    """The scenarios and their mazes, each start and goal checked free, before any compute."""
+def checked_scenarios(
+    entries: list[str], *, op: str = "guided_plans", field: str = "scenarios"
+) -> tuple[list[Scenario], dict[str, Maze]]:
+    """The scenarios and their mazes, each start and goal checked free, before any compute;
+    a bad entry is reported as ``op``'s config ``field``."""
     scenarios, mazes = [], {}
     for entry in entries:
         try:
@@ -145,11 +149,11 @@ def checked_scenarios(entries: list[str]) -> tuple[list[Scenario], dict[str, Maz
             maze = load_maze(scenario.maze)
             scenario.validate(maze)
         except (ScenarioError, MazeError) as exc:
-            raise field_error("guided_plans", "scenarios", entry, str(exc)) from None
+            raise field_error(op, field, entry, str(exc)) from None
         if scenario.name in mazes:
             names = [s.name for s in scenarios]
             accepted = f"scenario names must be distinct; {scenario.name!r} is already {names}"
-            raise field_error("guided_plans", "scenarios", entry, accepted)
+            raise field_error(op, field, entry, accepted)
         scenarios.append(scenario)
         mazes[scenario.name] = maze
     return scenarios, mazes
@@ -182,6 +186,7 @@ def summary_markdown(summary) -> str:
 
 @dg.asset(
     code_version="1",
+    owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     deps=[guided_plans],

@@ -55,6 +55,7 @@ class PolicyConfig(EdgeConfig):
 
 @dg.asset(
     code_version="1",
+    owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "mlflow"},
     description="PPO policy of one car in the maze (state dict + config), with its held-out "
@@ -125,6 +126,7 @@ class TrajectoriesConfig(EdgeConfig):
 
 @dg.asset(
     code_version="1",
+    owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     deps=[single_agent_policy],

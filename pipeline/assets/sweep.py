@@ -1,0 +1,185 @@
+"""The lambda sweep on the validation scenario: one static partition per lambda, aggregated.
+
+`lambda_sweep` plans the validation scenario (never `paper`) with value guidance at its
+partition's lambda (lambda = 0 is the baseline, bit for bit, from the same noise) and stores
+the metric rows; `lambda_sweep_summary` reads the latest materialisation of every partition,
+tabulates R_agent and R_obs against lambda and picks lambda by the criterion of
+docs/decisions.md. The partitions are independent runs, so they run in parallel
+(`python -m pipeline.sweeps`, or a backfill in the UI).
+"""
+
+import dataclasses
+from pathlib import Path
+from typing import ClassVar
+
+import dagster as dg
+import pandas as pd
+from pydantic import Field
+
+from mrdiff.critic import critic_from_state
+from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.guidance import GuidanceConfig
+from mrdiff.planning import PlanningConfig, choose_guidance_scale, evaluate_plans, plan_scenario
+from mrdiff.planning import sweep_summary as summarise_sweep
+from mrdiff.plots import plot_sweep
+from pipeline.assets.planning import checked_scenarios, maze_digest
+from pipeline.edge import EdgeConfig, field_error
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import StoreError, load_upstream, read_entry
+from pipeline.tracking import MlflowTracking
+
+GROUP = "sweeps"
+# Every lambda of the sweep in docs/decisions.md; 0 is the baseline the deltas refer to.
+LAMBDAS = dg.StaticPartitionsDefinition(["0", "3", "10", "30", "100", "300", "1000"])
+
+# The sweep's inputs live in the `pipeline` code location; here they are referenced.
+UPSTREAM = [dg.AssetSpec("diffusion_checkpoint"), dg.AssetSpec("mappo_critic")]
+
+
+class LambdaSweepConfig(EdgeConfig):
+    """lambda_sweep: settings shared by every lambda partition."""
+
+    OP: ClassVar[str] = "lambda_sweep"
+
+    scenario: str = Field("ring", description="Validation scenario (name or YAML path).")
+    repeats: int = Field(10, ge=1, description="Joint plans per lambda.")
+    guidance_window: float = Field(
+        1.0, ge=0, le=1, description="Share of reverse steps guided (the least noisy ones)."
+    )
+    max_gradient: float = Field(
+        0.0, ge=0, description="Clip each state's guide term to this norm; 0: off."
+    )
+    seed: int = Field(1, ge=0, description="Seed of the shared noise (the same for every lambda).")
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    partitions_def=LAMBDAS,
+    kinds={"pytorch", "parquet", "mlflow"},
+    owners=["team:mrdiff"],
+    deps=UPSTREAM,
+    description="Metric rows (R_agent, R_obs, ...) of the validation scenario planned with "
+    "value guidance at this partition's lambda; lambda 0 is the baseline.",
+)
+def lambda_sweep(
+    context: dg.AssetExecutionContext, config: LambdaSweepConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    scale = float(context.partition_key)
+    (scenario,), mazes = checked_scenarios([config.scenario], op="lambda_sweep", field="scenario")
+    if scenario.name == "paper":
+        accepted = "guidance is chosen on a validation scenario (e.g. 'ring'), never on 'paper'"
+        raise field_error("lambda_sweep", "scenario", config.scenario, accepted)
+    planning = config.library(
+        lambda: PlanningConfig(
+            methods=("guided",),
+            repeats=config.repeats,
+            guidance=GuidanceConfig(
+                scale=scale, window=config.guidance_window, max_gradient=config.max_gradient or None
+            ),
+            seed=config.seed,
+        )
+    )
+
+    def compute(log):
+        model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
+        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        plans = plan_scenario(model, critic, scenario, planning, mazes[scenario.name])
+        metrics = evaluate_plans(plans).assign(guidance_scale=scale)
+        means = metrics[["r_agent", "r_obs", "plan_seconds"]].mean()
+        log(0, {f"{name}_mean": float(value) for name, value in means.items()})
+        return StageResult(
+            value=metrics, metadata={f"{k}_mean": float(v) for k, v in means.items()}
+        )
+
+    # The partition's lambda is part of the config, hence of the cache key.
+    params = {
+        **config.model_dump(),
+        "guidance_scale": scale,
+        "scenario_definition": dataclasses.asdict(scenario),
+        "maze_digest": maze_digest(mazes[scenario.name]),
+    }
+    return materialize(context, mlflow, config=params, compute=compute)
+
+
+def latest_partitions(instance: dg.DagsterInstance) -> dict[str, tuple[str, Path]]:
+    """partition -> (data version, stored entry) of each partition's latest materialisation."""
+    out = {}
+    for partition in LAMBDAS.get_partition_keys():
+        records = instance.fetch_materializations(
+            dg.AssetRecordsFilter(asset_key=lambda_sweep.key, asset_partitions=[partition]),
+            limit=1,
+        ).records
+        if records:
+            mat = records[0].asset_materialization
+            out[partition] = (mat.tags["dagster/data_version"], Path(mat.metadata["path"].value))
+    return out
+
+
+class SweepSummaryConfig(EdgeConfig):
+    OP: ClassVar[str] = "lambda_sweep_summary"
+
+    max_obs_rise: float = Field(
+        3.0, ge=0, description="Largest R_obs rise (points) the chosen lambda may cost."
+    )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    kinds={"parquet", "mlflow"},
+    owners=["team:mrdiff"],
+    deps=[lambda_sweep],
+    description="R_agent and R_obs against lambda over every materialised partition of "
+    "lambda_sweep, with the lambda the selection criterion picks.",
+)
+def lambda_sweep_summary(
+    context: dg.AssetExecutionContext, config: SweepSummaryConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    partitions = latest_partitions(context.instance)
+    if "0" not in partitions:
+        raise StoreError(
+            "lambda_sweep partition '0' (the baseline) has never been materialised; "
+            "run `python -m pipeline.sweeps` or materialise that partition first"
+        )
+
+    def compute(log):
+        metrics = pd.concat(
+            [read_entry(path, asset="lambda_sweep") for _, path in partitions.values()],
+            ignore_index=True,
+        )
+        summary = summarise_sweep(metrics)
+        chosen = choose_guidance_scale(summary, max_obs_rise=config.max_obs_rise)
+        for step, row in enumerate(summary.itertuples()):
+            log(
+                step,
+                {
+                    "lambda": row.guidance_scale,
+                    "r_agent_mean": row.r_agent_mean,
+                    "r_obs_mean": row.r_obs_mean,
+                },
+            )
+        figure = plot_sweep(summary, chosen=chosen, title="validation scenario: rates vs lambda")
+        return StageResult(
+            value=summary,
+            metadata={"chosen_lambda": chosen, "lambdas": sorted(partitions, key=float)},
+            figures={"rates_vs_lambda": figure},
+            tables={"sweep": sweep_markdown(summary, chosen)},
+        )
+
+    # Every partition's version is an input, not only the latest event's.
+    versions = {partition: version for partition, (version, _) in sorted(partitions.items())}
+    params = {**config.model_dump(), "partition_versions": versions}
+    return materialize(context, mlflow, config=params, compute=compute)
+
+
+def sweep_markdown(summary: pd.DataFrame, chosen: float) -> str:
+    lines = ["| lambda | R_agent % | delta | R_obs % | delta |", "|---|---|---|---|---|"]
+    for row in summary.itertuples():
+        mark = " (chosen)" if row.guidance_scale == chosen else ""
+        lines.append(
+            f"| {row.guidance_scale:g}{mark} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
+            f"| {row.r_agent_delta:+.1f} | {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
+            f"| {row.r_obs_delta:+.1f} |"
+        )
+    return "\n".join(lines)

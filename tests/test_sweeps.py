@@ -1,0 +1,99 @@
+"""The lambda sweep: selection criterion by hand, then partitions run in parallel processes."""
+
+import os
+import subprocess
+import sys
+
+import dagster as dg
+import pandas as pd
+import pytest
+import yaml
+from tiny_profile import TINY_PIPELINE_OPS
+
+from mrdiff.planning import choose_guidance_scale, sweep_summary
+from pipeline import home
+from pipeline.definitions import defs
+from pipeline.storage import VersionedIOManager, load_latest
+from pipeline.sweeps import defs as sweep_defs
+from pipeline.tracking import MlflowTracking
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def rows(scale, r_agent, r_obs):
+    return pd.DataFrame({"guidance_scale": scale, "r_agent": r_agent, "r_obs": r_obs})
+
+
+def test_sweep_summary_and_the_criterion_by_hand():
+    metrics = pd.concat(
+        [
+            rows(0.0, [4.0, 6.0], [2.0, 2.0]),  # baseline: R_agent 5, R_obs 2
+            rows(10.0, [2.0, 4.0], [3.0, 5.0]),  # -2 points, R_obs +2
+            rows(100.0, [0.0, 0.0], [6.0, 6.0]),  # -5 points, R_obs +4: too many walls
+        ]
+    )
+    summary = sweep_summary(metrics)
+    assert list(summary.guidance_scale) == [0.0, 10.0, 100.0]
+    assert list(summary.r_agent_delta) == [0.0, -2.0, -5.0]
+    assert list(summary.r_obs_delta) == [0.0, 2.0, 4.0]
+    assert summary.r_agent_std.iloc[0] == pytest.approx(2**0.5)
+    assert choose_guidance_scale(summary, max_obs_rise=3.0) == 10.0
+    assert choose_guidance_scale(summary, max_obs_rise=4.0) == 100.0
+    assert choose_guidance_scale(summary, max_obs_rise=1.0) == 0.0
+    with pytest.raises(ValueError, match="lambda = 0 rows"):
+        sweep_summary(metrics[metrics.guidance_scale > 0])
+
+
+def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp_path):
+    upstream = ["single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"]
+    ops = {k: v for k, v in TINY_PIPELINE_OPS.items() if k in upstream}
+    assert dg.materialize(
+        defs.assets,
+        instance=instance,
+        selection=upstream,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={"ops": ops},
+    ).success
+    config = tmp_path / "sweep.yaml"
+    config.write_text(yaml.safe_dump({"ops": {"lambda_sweep": {"config": {"repeats": 1}}}}))
+    env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}
+    command = [sys.executable, "-m", "pipeline.sweeps", "--partitions", "0,10", "-c", str(config)]
+    done = subprocess.run(command, env=env, cwd=REPO, capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+
+    runs = {
+        r.dagster_run.tags.get("dagster/partition"): r
+        for r in instance.get_run_records(dg.RunsFilter(job_name="__ASSET_JOB"))
+    }
+    first, second = runs["0"], runs["10"]
+    assert first.dagster_run.run_id != second.dagster_run.run_id
+    # Two workers: each partition's run started before the other one ended.
+    assert first.start_time < second.end_time and second.start_time < first.end_time
+    summary = load_latest(instance, "lambda_sweep_summary")
+    assert list(summary.guidance_scale) == [0.0, 10.0]
+    assert summary.r_agent_delta.iloc[0] == 0.0
+    event = instance.get_latest_materialization_event(dg.AssetKey("lambda_sweep_summary"))
+    meta = event.asset_materialization.metadata
+    assert meta["chosen_lambda"].value in (0.0, 10.0)
+    assert "| 0 " in meta["table_sweep"].value and "| 10" in meta["table_sweep"].value
+
+    again = subprocess.run(command, env=env, cwd=REPO, capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr[-3000:]
+    for partition in ("0", "10"):
+        (record,) = instance.fetch_materializations(
+            dg.AssetRecordsFilter(
+                asset_key=dg.AssetKey("lambda_sweep"), asset_partitions=[partition]
+            ),
+            limit=1,
+        ).records
+        assert record.asset_materialization.metadata["cache_hit"].value is True
+
+
+def test_the_sweep_location_refers_to_the_main_assets():
+    graph = sweep_defs.resolve_asset_graph()
+    sweep = graph.get(dg.AssetKey("lambda_sweep"))
+    assert {k.to_user_string() for k in sweep.parent_keys} == {
+        "diffusion_checkpoint",
+        "mappo_critic",
+    }
+    assert not graph.get(dg.AssetKey("mappo_critic")).is_materializable
