@@ -21,7 +21,7 @@ from typing import Any
 
 import dagster as dg
 
-from pipeline.storage import StoreError, Versioned, VersionedIOManager, write_entry
+from pipeline.storage import StoreError, Versioned, VersionedIOManager, read_record, write_entry
 from pipeline.tracking import MlflowTracking, TrackedRun
 
 Log = Callable[[int, Mapping[str, float]], None]
@@ -262,10 +262,21 @@ def materialize(
             files = {f"figures/{n}.png": png for n, png in pngs.items()}
             value_file = write_entry(tmp, result.value, record=entry, files=files)
             run.log_asset_file(value_file)
+        # A concurrent materialisation of the same key may have committed first; then its
+        # entry stays and ours is dropped, so the value's source is the run that wrote it.
+        stored = read_record(store.version_dir(context.asset_key, key), asset=asset)
+        source_id = stored.get("mlflow_run_id") or run.run_id
+        source_url = stored.get("mlflow_url") or run.url
+        if source_id != run.run_id:
+            run.set_tags({"mrdiff.source_run_id": source_id})
+            context.log.warning(
+                f"another materialisation stored {key[:12]} first; its value (MLflow run "
+                f"{source_url}) is the stored one, this run's copy was dropped"
+            )
     metadata = {
         **user_meta,
         **shown,
-        **_tracking_metadata(run.run_id, run.url, run.run_id, run.url, key, hit=False),
+        **_tracking_metadata(run.run_id, run.url, source_id, source_url, key, hit=False),
     }
     return _output(key, metadata, result.value)
 

@@ -191,7 +191,12 @@ def load_latest(instance: dg.DagsterInstance, asset_key: dg.AssetKey | str) -> A
     if "path" not in mat.metadata:
         raise StoreError(f"asset {name!r}: its latest materialisation has no 'path' metadata")
     version = mat.tags.get("dagster/data_version") if mat.tags else None
-    return read_entry(Path(mat.metadata["path"].value), asset=name, expected_version=version)
+    try:
+        return read_entry(Path(mat.metadata["path"].value), asset=name, expected_version=version)
+    except StoreError as exc:  # a downstream fails here: say how to repair the upstream
+        raise StoreError(
+            f"{exc}; materialise {name!r} again: its broken entry is moved aside and recomputed"
+        ) from exc.__cause__  # one message, still chained to the torch/pyarrow error if any
 
 
 def load_upstream(context: dg.AssetExecutionContext, asset_key: dg.AssetKey | str) -> Any:
@@ -212,6 +217,10 @@ class VersionedIOManager(dg.ConfigurableIOManager):
     def _get_path(self, asset_key: dg.AssetKey | str, version: str) -> Path:
         key = dg.AssetKey.from_user_string(asset_key) if isinstance(asset_key, str) else asset_key
         return self.root().joinpath(*key.path, version)
+
+    def version_dir(self, asset_key: dg.AssetKey | str, version: str) -> Path:
+        """Where the entry of (asset, version) is, committed or not."""
+        return self._get_path(asset_key, version)
 
     def has_version(self, asset_key: dg.AssetKey | str, version: str) -> bool:
         """A committed entry exists (temp dirs of killed writers do not count)."""
@@ -255,8 +264,12 @@ class VersionedIOManager(dg.ConfigurableIOManager):
             record = read_record(path, asset=name)
             _verified_value_file(path, record, asset=name)
         except StoreError as exc:
-            moved = path.with_name(f".corrupt-{version[:16]}-{int(time.time())}")
-            os.rename(path, moved)
+            # Unique per process and instant: a name taken already would fail the rename.
+            moved = path.with_name(f".corrupt-{version[:16]}-{time.time_ns()}-{os.getpid()}")
+            try:
+                os.rename(path, moved)
+            except FileNotFoundError:  # a concurrent materialisation moved it aside first
+                return None
             dg.get_dagster_logger().warning(f"{exc}; entry moved to {moved}, recomputing")
             return None
         return path, record
