@@ -2,14 +2,13 @@
 
 import os
 import subprocess
-import sys
 
 import dagster as dg
 from tiny_profile import TINY_PIPELINE_OPS, write_tiny_config
 
 from pipeline import home
 from pipeline.definitions import defs
-from pipeline.stale import rerun_selection, sync_status
+from pipeline.stale import main, rerun_selection, sync_status
 from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
 
@@ -45,7 +44,7 @@ def materialize(instance, assets, selection):
 
 
 def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_syncs(
-    instance, tmp_path
+    instance, tmp_path, capsys
 ):
     materialize(instance, defs.assets, SIX)
     assert {state for state, _ in sync_status(instance, defs).values()} == {"FRESH"}
@@ -65,13 +64,12 @@ def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_sy
     assert any("code version" in reason for reason in status["mappo_critic"][1])
     assert rerun_selection(defs, stale) == ["mappo_critic", "guided_plans", "metric_table"]
 
-    env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}
-    report = subprocess.run(
-        [sys.executable, "-m", "pipeline.stale"], env=env, cwd=REPO, capture_output=True, text=True
-    )
-    assert "mappo_critic: stale" in report.stdout, report.stderr[-2000:]
-    assert "rerun: mappo_critic, guided_plans, metric_table" in report.stdout
+    main([])  # `python -m pipeline.stale`, on the instance at $DAGSTER_HOME
+    report = capsys.readouterr().out
+    assert "mappo_critic: stale\n  mappo_critic: has a new code version" in report
+    assert "rerun: mappo_critic, guided_plans, metric_table" in report
 
+    env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}
     before = {r.run_id for r in instance.get_runs()}
     profile = write_tiny_config(tmp_path / "tiny.yaml")
     make = subprocess.run(
@@ -92,11 +90,5 @@ def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_sy
     }
     assert materialized == {"mappo_critic", "guided_plans", "metric_table"}
     assert {state for state, _ in sync_status(instance, defs).values()} == {"FRESH"}
-    again = subprocess.run(
-        [sys.executable, "-m", "pipeline.stale", "--selection"],
-        env=env,
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-    )
-    assert again.stdout.strip() == ""
+    main(["--selection"])
+    assert capsys.readouterr().out.strip() == ""

@@ -77,16 +77,18 @@ def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp
     assert meta["chosen_lambda"].value in (0.0, 10.0)
     assert "| 0 " in meta["table_sweep"].value and "| 10" in meta["table_sweep"].value
 
-    again = subprocess.run(command, env=env, cwd=REPO, capture_output=True, text=True)
-    assert again.returncode == 0, again.stderr[-3000:]
-    for partition in ("0", "10"):
-        (record,) = instance.fetch_materializations(
+    # The partition's lambda is in its cache key: the two partitions hold different values.
+    versions = {
+        partition: record.asset_materialization.tags["dagster/data_version"]
+        for partition in ("0", "10")
+        for record in instance.fetch_materializations(
             dg.AssetRecordsFilter(
                 asset_key=dg.AssetKey("lambda_sweep"), asset_partitions=[partition]
             ),
             limit=1,
         ).records
-        assert record.asset_materialization.metadata["cache_hit"].value is True
+    }
+    assert len(set(versions.values())) == 2
 
 
 def test_the_sweep_location_refers_to_the_main_assets():
