@@ -20,20 +20,13 @@ from urllib.parse import urlsplit
 import dagster as dg
 import pytest
 import yaml
+from contracts import ASSETS
 from tiny_profile import write_tiny_config
 
 REPO = Path(__file__).resolve().parent.parent
 DEPLOY_YAML = REPO / "deploy" / "dagster.yaml"
 # The dagster script beside the interpreter running pytest (.venv/bin).
 DAGSTER = Path(sys.executable).with_name("dagster")
-ASSETS = [
-    "single_agent_policy",
-    "trajectories",
-    "diffusion_checkpoint",
-    "mappo_critic",
-    "guided_plans",
-    "metric_table",
-]
 # SQLAlchemy 2.1 reads a bare postgresql:// as psycopg 3; the deploy extra ships psycopg2.
 SQLALCHEMY_SCHEME = "postgresql+psycopg2"
 

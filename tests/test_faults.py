@@ -25,15 +25,7 @@ from mlflow import MlflowClient
 from tiny_profile import TINY_PIPELINE_OPS
 
 from pipeline import home
-from pipeline.assets.coordination import mappo_critic, mappo_formation_error
-from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
-from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
-from pipeline.assets.single_agent import (
-    policy_held_out_success,
-    single_agent_policy,
-    trajectories,
-    trajectories_valid,
-)
+from pipeline.definitions import defs
 from pipeline.stage import StageResult
 from pipeline.stage import materialize as materialize_stage
 from pipeline.storage import (
@@ -46,21 +38,9 @@ from pipeline.storage import (
 )
 from pipeline.tracking import HTTP_ENV_DEFAULTS, MlflowTracking
 
-ASSETS = [
-    single_agent_policy,
-    trajectories,
-    diffusion_checkpoint,
-    mappo_critic,
-    guided_plans,
-    metric_table,
-]
-CHECKS = [
-    policy_held_out_success,
-    trajectories_valid,
-    diffusion_plan_quality,
-    mappo_formation_error,
-    guidance_reduces_interference,
-]
+# Every asset and check of the code location, as `make run` materialises them.
+ASSETS = list(defs.assets)
+CHECKS = list(defs.asset_checks)
 NAMES = [a.key.to_user_string() for a in ASSETS]
 MLFLOW = Path(sys.executable).with_name("mlflow")
 SERVER_START_S = 60

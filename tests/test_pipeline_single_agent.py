@@ -7,6 +7,7 @@ import dagster as dg
 import numpy as np
 import pytest
 import torch
+from contracts import LINEAGE
 from mlflow import MlflowClient
 
 from mrdiff.data import to_table
@@ -56,14 +57,7 @@ def test_code_location_links_the_stages_by_lineage():
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
     parent = {k: {p.to_user_string() for p in graph.get(dg.AssetKey(k)).parent_keys} for k in keys}
-    assert parent == {  # DESIGN section 3
-        "single_agent_policy": set(),
-        "trajectories": {"single_agent_policy"},
-        "diffusion_checkpoint": {"trajectories"},
-        "mappo_critic": set(),
-        "guided_plans": {"diffusion_checkpoint", "mappo_critic"},
-        "metric_table": {"guided_plans"},
-    }
+    assert parent == LINEAGE  # DESIGN section 3
     checks = {c.name for c in graph.asset_check_keys}
     assert checks == {
         "held_out_success",

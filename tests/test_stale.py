@@ -4,6 +4,7 @@ import os
 import subprocess
 
 import dagster as dg
+from contracts import ASSETS
 from tiny_profile import TINY_PIPELINE_OPS, write_tiny_config
 
 from pipeline import home
@@ -13,14 +14,6 @@ from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SIX = [
-    "single_agent_policy",
-    "trajectories",
-    "diffusion_checkpoint",
-    "mappo_critic",
-    "guided_plans",
-    "metric_table",
-]
 
 
 def materialize(instance, assets, selection):
@@ -46,7 +39,7 @@ def materialize(instance, assets, selection):
 def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_syncs(
     instance, tmp_path, capsys
 ):
-    materialize(instance, defs.assets, SIX)
+    materialize(instance, defs.assets, ASSETS)
     assert {state for state, _ in sync_status(instance, defs).values()} == {"FRESH"}
 
     # Materialise mappo_critic from code whose version differs from the checked-out one:

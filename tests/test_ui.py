@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from contracts import ASSETS, LINEAGE
 from tiny_profile import TINY_PIPELINE_OPS
 from ui_servers import (
     CHROMIUM,
@@ -23,23 +24,6 @@ from ui_servers import (
     start_mlflow_server,
 )
 
-ASSETS = [
-    "single_agent_policy",
-    "trajectories",
-    "diffusion_checkpoint",
-    "mappo_critic",
-    "guided_plans",
-    "metric_table",
-]
-# asset -> its upstream assets among ASSETS: the designed lineage.
-UPSTREAM = {
-    "single_agent_policy": set(),
-    "trajectories": {"single_agent_policy"},
-    "diffusion_checkpoint": {"trajectories"},
-    "mappo_critic": set(),
-    "guided_plans": {"diffusion_checkpoint", "mappo_critic"},
-    "metric_table": {"guided_plans"},
-}
 # The tiny policy is untrained; the held-out check is lifted like the others (tiny_profile
 # wins if it lifts it itself).
 RUN_CONFIG = {
@@ -228,7 +212,7 @@ def test_code_location_loads_the_six_assets_with_their_lineage(dagster_ui):
     deps = _dependencies(gql)
     assert set(ASSETS) <= set(deps), f"missing: {set(ASSETS) - set(deps)}"
     # Exactly the designed edges among the six (other assets may depend on them).
-    assert {key: deps[key] & set(ASSETS) for key in ASSETS} == UPSTREAM
+    assert {key: deps[key] & set(ASSETS) for key in ASSETS} == LINEAGE
 
 
 def test_graphql_launched_run_materialises_every_asset(dagster_ui, launched_run):

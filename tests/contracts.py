@@ -1,0 +1,20 @@
+"""The data contracts of DESIGN section 3 that several tests check against."""
+
+# The six asset keys, in topological order.
+ASSETS = [
+    "single_agent_policy",
+    "trajectories",
+    "diffusion_checkpoint",
+    "mappo_critic",
+    "guided_plans",
+    "metric_table",
+]
+# asset -> its upstream assets: the designed lineage.
+LINEAGE = {
+    "single_agent_policy": set(),
+    "trajectories": {"single_agent_policy"},
+    "diffusion_checkpoint": {"trajectories"},
+    "mappo_critic": set(),
+    "guided_plans": {"diffusion_checkpoint", "mappo_critic"},
+    "metric_table": {"guided_plans"},
+}
