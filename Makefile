@@ -53,10 +53,10 @@ rerun-stale: install
 		-c $(PROFILE) || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
 # The lambda sweep on the validation scenario: every partition of lambda_sweep as its own run,
-# two at a time, then lambda_sweep_summary (needs diffusion_checkpoint and mappo_critic).
+# one per core at a time, then lambda_sweep_summary (needs diffusion_checkpoint, mappo_critic).
 sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
-	$(PY) -m pipeline.sweeps --workers 2
+	$(PY) -m pipeline.sweeps
 
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
 ui: install

@@ -300,6 +300,7 @@ def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
         ax.errorbar(scales, means, yerr=stds, marker="o", capsize=4)
         ax.axvline(chosen, color="C3", linestyle="--", label=f"chosen lambda = {chosen:g}")
         ax.set_xscale("symlog", linthresh=1.0)
+        ax.set_xlim(-0.5, max(scales.max(), 1.0) * 1.5)  # lambda >= 0: no negative half
         ax.set_xlabel("lambda")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

@@ -60,7 +60,13 @@ def run_partitions(partitions: list[str], config: str | None, workers: int) -> d
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("-c", "--config", help="run-config YAML (e.g. configs/sweep.yaml)")
-    parser.add_argument("--workers", type=int, default=2, help="partitions run at once")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="partitions run at once (default: one per core; each run uses lambda_sweep's "
+        "torch_threads, 1 unless configured)",
+    )
     parser.add_argument(
         "--partitions",
         default=",".join(LAMBDAS.get_partition_keys()),

@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze, load_maze
-from mrdiff.plots import draw_maze, plot_joint_plans, plot_maze_route, plot_rates
+from mrdiff.plots import draw_maze, plot_joint_plans, plot_maze_route, plot_rates, plot_sweep
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -127,3 +127,23 @@ def test_rates_bars_carry_the_means():
     fig = plot_rates(summary, title="paper")
     heights = [[round(p.get_height(), 1) for p in ax.patches] for ax in fig.axes[:2]]
     assert heights == [[55.4, 41.8], [4.6, 7.6]]
+
+
+def test_sweep_curves_carry_the_means_and_mark_the_choice():
+    import pandas as pd
+
+    summary = pd.DataFrame(
+        {
+            "guidance_scale": [0.0, 10.0, 100.0],
+            "r_agent_mean": [5.0, 3.0, 0.0],
+            "r_agent_std": [1.0, 1.0, float("nan")],
+            "r_obs_mean": [2.0, 4.0, 6.0],
+            "r_obs_std": [0.5, 0.5, 0.5],
+        }
+    )
+    fig = plot_sweep(summary, chosen=10.0, title="ring")
+    for ax, means in zip(fig.axes[:2], ([5.0, 3.0, 0.0], [2.0, 4.0, 6.0]), strict=True):
+        curve, chosen = ax.lines[0], ax.lines[-1]
+        assert list(curve.get_ydata()) == means
+        assert list(chosen.get_xdata()) == [10.0, 10.0]
+        assert ax.get_xlim()[0] == pytest.approx(-0.5)

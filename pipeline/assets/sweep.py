@@ -50,6 +50,12 @@ class LambdaSweepConfig(EdgeConfig):
         0.0, ge=0, description="Clip each state's guide term to this norm; 0: off."
     )
     seed: int = Field(1, ge=0, description="Seed of the shared noise (the same for every lambda).")
+    torch_threads: int = Field(
+        1,
+        ge=1,
+        description="Torch threads of each partition's run. Partitions run side by side, one "
+        "per core; more threads than cores in all slows every run several times over.",
+    )
 
 
 @dg.asset(
@@ -78,6 +84,7 @@ def lambda_sweep(
                 scale=scale, window=config.guidance_window, max_gradient=config.max_gradient or None
             ),
             seed=config.seed,
+            torch_threads=config.torch_threads,
         )
     )
 
@@ -159,7 +166,9 @@ def lambda_sweep_summary(
                     "r_obs_mean": row.r_obs_mean,
                 },
             )
-        figure = plot_sweep(summary, chosen=chosen, title="validation scenario: rates vs lambda")
+        scenario = metrics.scenario.iloc[0]
+        title = f"scenario {scenario!r}: rates against lambda, mean +- std"
+        figure = plot_sweep(summary, chosen=chosen, title=title)
         return StageResult(
             value=summary,
             metadata={"chosen_lambda": chosen, "lambdas": sorted(partitions, key=float)},
