@@ -3,33 +3,23 @@
 import dagster as dg
 import pytest
 from mlflow import MlflowClient
-from tiny_profile import TINY_OPS
+from tiny_profile import TINY_PIPELINE_OPS
 
 from pipeline import home
-from pipeline.assets.coordination import mappo_critic, mappo_formation_error
-from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
-from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
-from pipeline.assets.single_agent import single_agent_policy, trajectories
+from pipeline.assets.planning import guided_plans
+from pipeline.definitions import defs
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
-ASSETS = [
-    single_agent_policy,
-    trajectories,
-    diffusion_checkpoint,
-    mappo_critic,
-    guided_plans,
-    metric_table,
-]
+ASSETS = list(defs.assets)
 
 
 def run(instance, selection=None, **planning):
-    ops = {**TINY_OPS, "guided_plans": {"config": {"repeats": 2, **planning}}}
-    ops["metric_table_guidance_reduces_interference"] = {"config": {"min_reduction": -100.0}}
+    ops = {**TINY_PIPELINE_OPS, "guided_plans": {"config": {"repeats": 2, **planning}}}
     if selection is not None:  # Dagster accepts config only for the selected ops
         ops = {k: v for k, v in ops.items() if k in {s.to_user_string() for s in selection}}
     return dg.materialize(
-        [*ASSETS, diffusion_plan_quality, mappo_formation_error, guidance_reduces_interference],
+        [*ASSETS, *defs.asset_checks],
         instance=instance,
         selection=selection,
         resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
