@@ -12,8 +12,9 @@ from tiny_profile import TINY_PIPELINE_OPS
 
 from mrdiff.planning import choose_guidance_scale, sweep_summary
 from pipeline import home
+from pipeline.assets.sweep import PartitionEntry, check_one_sweep
 from pipeline.definitions import defs
-from pipeline.storage import VersionedIOManager, load_latest
+from pipeline.storage import StoreError, VersionedIOManager, load_latest
 from pipeline.sweeps import defs as sweep_defs
 from pipeline.tracking import MlflowTracking
 
@@ -99,3 +100,19 @@ def test_the_sweep_location_refers_to_the_main_assets():
         "mappo_critic",
     }
     assert not graph.get(dg.AssetKey("mappo_critic")).is_materializable
+
+
+def test_a_sweep_mixing_settings_or_without_its_baseline_is_refused(tmp_path):
+    ring = {"scenario": "ring", "repeats": 10, "seed": 1}
+
+    def entry(settings):
+        return PartitionEntry("v", tmp_path, settings)
+
+    check_one_sweep({"0": entry(ring), "10": entry(dict(ring))})
+    with pytest.raises(StoreError, match=r"partition '0' \(the baseline\) has never been"):
+        check_one_sweep({"10": entry(ring)})
+    mixed = {"0": entry(ring), "3": entry({**ring, "repeats": 2}), "10": entry(ring)}
+    with pytest.raises(StoreError) as info:
+        check_one_sweep(mixed)
+    assert "partitions ['3'] were planned with other settings" in str(info.value)
+    assert "--partitions 3 " in str(info.value)

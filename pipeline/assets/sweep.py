@@ -59,7 +59,7 @@ class LambdaSweepConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",  # 2: records the settings every partition of one sweep must share
     group_name=GROUP,
     partitions_def=LAMBDAS,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -95,22 +95,32 @@ def lambda_sweep(
         metrics = evaluate_plans(plans).assign(guidance_scale=scale)
         means = metrics[["r_agent", "r_obs", "plan_seconds"]].mean()
         log(0, {f"{name}_mean": float(value) for name, value in means.items()})
-        return StageResult(
-            value=metrics, metadata={f"{k}_mean": float(v) for k, v in means.items()}
-        )
+        metadata = {f"{k}_mean": float(v) for k, v in means.items()}
+        return StageResult(value=metrics, metadata={**metadata, "settings": settings})
 
-    # The partition's lambda is part of the config, hence of the cache key.
-    params = {
-        **config.model_dump(),
-        "guidance_scale": scale,
+    # What every partition of one sweep must share (the summary checks it; threads do not
+    # change the plans' meaning).
+    settings = {
+        **config.model_dump(exclude={"torch_threads"}),
         "scenario_definition": dataclasses.asdict(scenario),
         "maze_digest": maze_digest(mazes[scenario.name]),
     }
+    # The partition's lambda is part of the config, hence of the cache key.
+    params = {**settings, "torch_threads": config.torch_threads, "guidance_scale": scale}
     return materialize(context, mlflow, config=params, compute=compute)
 
 
-def latest_partitions(instance: dg.DagsterInstance) -> dict[str, tuple[str, Path]]:
-    """partition -> (data version, stored entry) of each partition's latest materialisation."""
+@dataclasses.dataclass(frozen=True)
+class PartitionEntry:
+    """A lambda_sweep partition's latest materialisation."""
+
+    version: str
+    path: Path
+    settings: dict
+
+
+def latest_partitions(instance: dg.DagsterInstance) -> dict[str, PartitionEntry]:
+    """partition -> its latest materialisation, for the partitions materialised so far."""
     out = {}
     for partition in LAMBDAS.get_partition_keys():
         records = instance.fetch_materializations(
@@ -119,8 +129,30 @@ def latest_partitions(instance: dg.DagsterInstance) -> dict[str, tuple[str, Path
         ).records
         if records:
             mat = records[0].asset_materialization
-            out[partition] = (mat.tags["dagster/data_version"], Path(mat.metadata["path"].value))
+            out[partition] = PartitionEntry(
+                mat.tags["dagster/data_version"],
+                Path(mat.metadata["path"].value),
+                mat.metadata["settings"].value,
+            )
     return out
+
+
+def check_one_sweep(partitions: dict[str, PartitionEntry]) -> None:
+    """Every partition was planned with the baseline's settings, or StoreError naming them."""
+    if "0" not in partitions:
+        raise StoreError(
+            "lambda_sweep partition '0' (the baseline) has never been materialised; "
+            "run `python -m pipeline.sweeps` or materialise that partition first"
+        )
+    reference = partitions["0"].settings
+    odd = sorted((p for p, e in partitions.items() if e.settings != reference), key=float)
+    if odd:
+        raise StoreError(
+            f"lambda_sweep partitions {odd} were planned with other settings than partition "
+            f"'0' ({reference['scenario']!r}, repeats {reference['repeats']}, seed "
+            f"{reference['seed']}); rerun them with the same config: "
+            f"python -m pipeline.sweeps --partitions {','.join(odd)} -c <the sweep's config>"
+        )
 
 
 class SweepSummaryConfig(EdgeConfig):
@@ -144,15 +176,11 @@ def lambda_sweep_summary(
     context: dg.AssetExecutionContext, config: SweepSummaryConfig, mlflow: MlflowTracking
 ) -> dg.Output:
     partitions = latest_partitions(context.instance)
-    if "0" not in partitions:
-        raise StoreError(
-            "lambda_sweep partition '0' (the baseline) has never been materialised; "
-            "run `python -m pipeline.sweeps` or materialise that partition first"
-        )
+    check_one_sweep(partitions)  # before compute: a mixed sweep would compare unlike plans
 
     def compute(log):
         metrics = pd.concat(
-            [read_entry(path, asset="lambda_sweep") for _, path in partitions.values()],
+            [read_entry(e.path, asset="lambda_sweep") for e in partitions.values()],
             ignore_index=True,
         )
         summary = summarise_sweep(metrics)
@@ -177,7 +205,7 @@ def lambda_sweep_summary(
         )
 
     # Every partition's version is an input, not only the latest event's.
-    versions = {partition: version for partition, (version, _) in sorted(partitions.items())}
+    versions = {partition: entry.version for partition, entry in sorted(partitions.items())}
     params = {**config.model_dump(), "partition_versions": versions}
     return materialize(context, mlflow, config=params, compute=compute)
 
