@@ -8,13 +8,15 @@ Checks that need more than one field or a file (a maze name, a horizon against t
 go through the helpers below, which name the field the same way.
 """
 
+import hashlib
+import json
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import dagster as dg
 import pydantic
 
-from mrdiff.maze import Maze, MazeError, load_maze
+from mrdiff.maze import Maze, MazeError, load_maze, shipped_mazes
 
 T = TypeVar("T")
 
@@ -57,6 +59,19 @@ class EdgeConfig(dg.Config):
             return load_maze(value)
         except MazeError as exc:
             raise field_error(self.OP, field, value, str(exc)) from None
+
+
+def maze_digest(maze: Maze) -> str:
+    """sha256 of a maze's geometry (arena and walls), for cache keys."""
+    text = json.dumps({"arena": list(maze.arena), "walls": maze.walls.tolist()})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def maze_file_digest(field: str, value: str, maze: Maze) -> dict[str, str]:
+    """``{"<field>_digest": ...}`` when ``value`` is a maze file, whose content can change
+    under the same path; ``{}`` for a shipped name, which changes only with the code (and
+    so keeps the cache keys of the shipped mazes as they were)."""
+    return {} if value in shipped_mazes() else {f"{field}_digest": maze_digest(maze)}
 
 
 def upstream_metadata(context: dg.AssetExecutionContext, asset: str, key: str) -> Any:

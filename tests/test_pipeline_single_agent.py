@@ -155,3 +155,29 @@ def test_stored_policy_loads_with_weights_only(instance):
     (version_dir,) = [p for p in path.iterdir() if not p.name.startswith(".")]
     stored = torch.load(version_dir / "value.pt", weights_only=True)
     assert stored["dims"]["obs"] == 25
+
+
+def test_an_edited_maze_file_retrains_and_a_shipped_name_keeps_its_key(instance, tmp_path):
+    from pathlib import Path
+
+    import mrdiff
+    from mrdiff.maze import load_maze
+    from pipeline.edge import maze_file_digest
+
+    # A shipped maze changes only with the code: no digest, the keys stay as they were.
+    assert maze_file_digest("maze", "paper", load_maze("paper")) == {}
+    maze = tmp_path / "mine.yaml"
+    text = (Path(mrdiff.__file__).parent / "mazes" / "paper.yaml").read_text()
+    maze.write_text(text)
+    tiny = {"maze": str(maze), "total_steps": 256, "num_envs": 8, "num_steps": 16, "eval_pairs": 2}
+    select = ("single_agent_policy",)
+    first, _ = run(instance, select, policy=tiny)
+    assert meta(first, "single_agent_policy", "cache_hit") is False
+    again, _ = run(instance, select, policy=tiny)
+    assert meta(again, "single_agent_policy", "cache_hit") is True
+    # Same path, other geometry: the core block shrinks by 0.5 m, so the policy is retrained.
+    maze.write_text(text.replace("[-3.5, -3.5, 3.5, 3.5]", "[-3.0, -3.5, 3.5, 3.5]"))
+    edited, _ = run(instance, select, policy=tiny)
+    assert meta(edited, "single_agent_policy", "cache_hit") is False
+    key = meta(edited, "single_agent_policy", "cache_key")
+    assert key != meta(first, "single_agent_policy", "cache_key")

@@ -16,7 +16,7 @@ from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
 from mrdiff.sim.car import SimConfig, car_geometry
 from pipeline.assets.single_agent import trajectories
-from pipeline.edge import EdgeConfig, field_error, upstream_metadata
+from pipeline.edge import EdgeConfig, field_error, maze_file_digest, upstream_metadata
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
@@ -93,7 +93,7 @@ def diffusion_checkpoint(
     context: dg.AssetExecutionContext, config: DiffusionStageConfig, mlflow: MlflowTracking
 ) -> dg.Output:
     library_config = config.library(config.to_library)
-    config.checked_maze("maze")  # the evaluation maze, checked before the training it follows
+    maze = config.checked_maze("maze")  # the evaluation maze, checked before training
     horizon = upstream_metadata(context, "trajectories", "horizon")
     if horizon is not None:
         try:
@@ -133,7 +133,8 @@ def diffusion_checkpoint(
         }
         return StageResult(value=value, metadata=metadata, figures=figures)
 
-    return materialize(context, mlflow, config=config.model_dump(), compute=compute)
+    params = {**config.model_dump(), **maze_file_digest("maze", config.maze, maze)}
+    return materialize(context, mlflow, config=params, compute=compute)
 
 
 class DiffusionCheckConfig(EdgeConfig):

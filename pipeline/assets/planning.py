@@ -1,8 +1,6 @@
 """Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
 
 import dataclasses
-import hashlib
-import json
 from typing import ClassVar
 
 import dagster as dg
@@ -29,7 +27,7 @@ from mrdiff.planning import (
 from mrdiff.plots import plot_joint_plans, plot_rates
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
-from pipeline.edge import EdgeConfig, field_error
+from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
@@ -157,12 +155,6 @@ def checked_scenarios(
         scenarios.append(scenario)
         mazes[scenario.name] = maze
     return scenarios, mazes
-
-
-def maze_digest(maze) -> str:
-    """sha256 of a maze's geometry (arena and walls)."""
-    text = json.dumps({"arena": list(maze.arena), "walls": maze.walls.tolist()})
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def summary_markdown(summary) -> str:

@@ -12,8 +12,8 @@ from mrdiff.maze import load_maze
 from mrdiff.plots import plot_coverage, plot_curve, plot_histogram
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
-from pipeline.edge import EdgeConfig
-from pipeline.stage import StageResult, materialize
+from pipeline.edge import EdgeConfig, maze_file_digest
+from pipeline.stage import StageResult, config_dict, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
 
@@ -64,8 +64,10 @@ class PolicyConfig(EdgeConfig):
 def single_agent_policy(
     context: dg.AssetExecutionContext, config: PolicyConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    config.checked_maze("maze")  # an unknown name or a missing file fails before any compute
+    maze = config.checked_maze("maze")  # an unknown name or a missing file fails here
     library_config = config.library(config.to_library)
+    # An edited maze file retrains: its geometry is part of the cache key.
+    params = {**config_dict(library_config), **maze_file_digest("maze", config.maze, maze)}
 
     def compute(log):
         stored = train_maze_policy(library_config, log)
@@ -89,7 +91,7 @@ def single_agent_policy(
             figures={"rolling_success": figure},
         )
 
-    return materialize(context, mlflow, config=library_config, compute=compute)
+    return materialize(context, mlflow, config=params, compute=compute)
 
 
 class TrajectoriesConfig(EdgeConfig):

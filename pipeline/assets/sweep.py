@@ -22,8 +22,8 @@ from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning import PlanningConfig, choose_guidance_scale, evaluate_plans, plan_scenario
 from mrdiff.planning import sweep_summary as summarise_sweep
 from mrdiff.plots import plot_sweep
-from pipeline.assets.planning import checked_scenarios, maze_digest
-from pipeline.edge import EdgeConfig, field_error
+from pipeline.assets.planning import checked_scenarios
+from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import StoreError, load_upstream, read_entry
 from pipeline.tracking import MlflowTracking
