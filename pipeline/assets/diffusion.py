@@ -11,7 +11,7 @@ from pydantic import Field
 from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
 from mrdiff.diffusion.unet import check_horizon
 from mrdiff.envs.maze_nav import MazeNavConfig
-from mrdiff.maze import load_maze
+from mrdiff.maze import Maze
 from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
 from mrdiff.sim.car import SimConfig, car_geometry
@@ -69,15 +69,14 @@ class DiffusionStageConfig(EdgeConfig):
         )
 
 
-def held_out_quality(model, maze_name: str, n: int, seed: int) -> tuple[dict, tuple]:
+def held_out_quality(model, maze: Maze, n: int, seed: int) -> tuple[dict, tuple]:
     """Plan quality of DDPM samples for n fresh start/goal pairs (not training pairs)."""
-    maze = load_maze(maze_name)
     rng = np.random.default_rng(seed)
     # The maze-navigation task's pairs (clearance, route bounds) in the evaluation maze.
     starts, goals = MazeNavConfig().sample_pairs(maze, n, rng)
     plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
     quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step())
-    return quality, (maze, plans, starts, goals)
+    return quality, (plans, starts, goals)
 
 
 @dg.asset(
@@ -104,8 +103,10 @@ def diffusion_checkpoint(
     def compute(log):
         table = load_upstream(context, "trajectories")
         model, info = train_diffusion(table, library_config, log)
-        quality, (maze, plans, starts, goals) = held_out_quality(
-            model, config.maze, config.eval_pairs, config.eval_seed
+        # The maze checked (and digested into the cache key) above, not a second read of
+        # its file after minutes of training.
+        quality, (plans, starts, goals) = held_out_quality(
+            model, maze, config.eval_pairs, config.eval_seed
         )
         losses = info["epoch_loss"]
         figures = {
