@@ -180,7 +180,10 @@ def lambda_sweep_summary(
 
     def compute(log):
         metrics = pd.concat(
-            [read_entry(e.path, asset="lambda_sweep") for e in partitions.values()],
+            [
+                read_entry(e.path, asset="lambda_sweep", expected_version=e.version)
+                for e in partitions.values()
+            ],
             ignore_index=True,
         )
         summary = summarise_sweep(metrics)
