@@ -149,7 +149,8 @@ class PlanningConfig:
     repeats: int = 10
     """Independent joint plans per method (the paper's 10)."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
-    """Settings of `guided` (its clearance_scale is ignored)."""
+    """Settings of `guided` and `guided_clearance`; its clearance_scale must stay 0 (the
+    wall term's weight is `clearance_scale` below, applied to `guided_clearance` only)."""
     clearance_scale: float = 1.0
     """Weight of the clearance term in `guided_clearance` (which uses guidance otherwise)."""
     seed: int = 0
@@ -163,6 +164,12 @@ class PlanningConfig:
             raise ValueError(f"repeats must be >= 1, got {self.repeats}")
         if self.clearance_scale < 0:
             raise ValueError(f"clearance_scale must be >= 0, got {self.clearance_scale}")
+        if self.guidance.clearance_scale != 0:
+            raise ValueError(
+                f"guidance.clearance_scale = {self.guidance.clearance_scale} would be ignored: "
+                "set PlanningConfig.clearance_scale, the weight of the wall term in "
+                "guided_clearance (guided never uses one)"
+            )
 
     def guide_config(self, method: str) -> GuidanceConfig | None:
         if method == "baseline":

@@ -153,6 +153,9 @@ def test_guidance_config_errors_name_the_field():
         )
     with pytest.raises(ValueError, match="methods must be a non-empty subset"):
         PlanningConfig(methods=("baseline", "magic"))
+    # The wall weight has one home: a guide config's own would be silently overridden.
+    with pytest.raises(ValueError, match="guidance.clearance_scale = 2.0 would be ignored"):
+        PlanningConfig(guidance=GuidanceConfig(clearance_scale=2.0))
 
 
 def test_scenario_validation_names_the_robot_and_the_point():
