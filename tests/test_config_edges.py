@@ -151,7 +151,7 @@ def test_a_choice_outside_a_literal_is_refused_before_the_run_starts(instance):
             {"diffusion_checkpoint": {"config": {"prediction": "velocity"}}},
         )
     assert "root:ops:diffusion_checkpoint:config:prediction" in str(info.value)
-    assert "Literal['sample', 'epsilon']" in str(info.value)
+    assert "Literal['sample', 'epsilon', 'v']" in str(info.value)
     assert instance.get_runs() == []
 
 

@@ -185,7 +185,7 @@ def test_config_errors_name_the_field():
         DiffusionConfig(schedule="sigmoid")
     with pytest.raises(ValueError, match="columns must start with 'x', 'y'"):
         DiffusionConfig(columns=("vx", "vy"))
-    with pytest.raises(ValueError, match="prediction must be 'epsilon' or 'sample', got 'x0'"):
+    with pytest.raises(ValueError, match="prediction must be 'epsilon', 'sample' or 'v', got 'x0'"):
         DiffusionConfig(prediction="x0")
 
 
@@ -210,3 +210,35 @@ def test_sample_prediction_trains_and_its_noise_round_trips():
     torch.testing.assert_close(model.schedule.predict_x0(x, t, eps), predicted, atol=1e-4, rtol=0)
     plans = model.sample(torch.tensor([[-10.0, -9.0]]), torch.tensor([[-6.0, -9.0]]), seed=0)
     assert plans[0, 0, :2].tolist() == [-10.0, -9.0] and plans[0, -1, :2].tolist() == [-6.0, -9.0]
+
+
+def test_v_prediction_trains_and_its_noise_and_target_round_trip():
+    config = DiffusionConfig(
+        n_steps=16,
+        dim=8,
+        dim_mults=(1, 2),
+        epochs=100,
+        learning_rate=3e-3,
+        prediction="v",
+        torch_threads=1,
+    )
+    model, info = train_diffusion(_toy_table(16), config)
+    # v keeps more of the noise than the sample does, so its loss floor is higher.
+    assert info["epoch_loss"][-1] < info["epoch_loss"][0] / 2.5
+    x, cond = torch.randn(3, 16, 4), torch.randn(3, 4)
+    t = torch.tensor([0, 7, 15])
+    s = model.schedule
+    with torch.no_grad():
+        v = model.model(x, t, cond)
+        eps = model.predict_noise(x, t, cond)
+    a, b = s.sqrt_abar[t][:, None, None], s.sqrt_one_minus_abar[t][:, None, None]
+    # v = a eps - b tau_0 with x_t = a tau_0 + b eps, so tau_0 = a x_t - b v and eps = a v + b x_t.
+    torch.testing.assert_close(s.predict_x0(x, t, eps), a * x - b * v, atol=1e-4, rtol=0)
+    torch.testing.assert_close(eps, a * v + b * x, atol=1e-6, rtol=0)
+    # The loss's target is that v: a network that outputs it exactly has zero loss.
+    x0 = model.normalise(torch.tensor(trajectory_array(_toy_table(16), config.columns)[0][:3]))
+    noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
+    target = a * noise - b * x0
+    model.model.forward = lambda x_t, tt, c: target  # the ideal network
+    loss = model.loss(x0, cond, torch.Generator().manual_seed(1), t=t)
+    assert loss.item() < 1e-10

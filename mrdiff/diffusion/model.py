@@ -23,7 +23,7 @@ from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 __all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
 
-Prediction = Literal["epsilon", "sample"]
+Prediction = Literal["epsilon", "sample", "v"]
 Guide = Callable[[torch.Tensor, int], torch.Tensor]
 """guide(x_t, t) -> lambda * grad log-value w.r.t. x_t (normalised space), shaped like x_t."""
 
@@ -38,8 +38,10 @@ class DiffusionConfig:
     """Denoising steps T (the paper's 256)."""
     schedule: ScheduleKind = "cosine"
     prediction: Prediction = "sample"
-    """What the network predicts: the noise ("epsilon", the paper's L_traj-gen) or the clean
-    trajectory ("sample", as Diffuser's maze2d models do); see docs/decisions.md."""
+    """What the network predicts: the noise ("epsilon", the paper's L_traj-gen), the clean
+    trajectory ("sample", as Diffuser's maze2d models do) or v = sqrt(abar) eps -
+    sqrt(1 - abar) tau_0 ("v", Salimans and Ho 2022: like "sample" when noisy, like
+    "epsilon" when nearly clean: smoother plans, more wall contact); docs/decisions.md."""
     columns: tuple[str, ...] = ("x", "y", "vx", "vy")
     """Trajectory-table columns the model generates; x and y must come first."""
     dim: int = 16
@@ -59,8 +61,10 @@ class DiffusionConfig:
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
-        if self.prediction not in ("epsilon", "sample"):
-            raise ValueError(f"prediction must be 'epsilon' or 'sample', got {self.prediction!r}")
+        if self.prediction not in ("epsilon", "sample", "v"):
+            raise ValueError(
+                f"prediction must be 'epsilon', 'sample' or 'v', got {self.prediction!r}"
+            )
         if self.schedule not in ("linear", "cosine"):
             raise ValueError(f"schedule must be 'linear' or 'cosine', got {self.schedule!r}")
         if tuple(self.columns[:2]) != ("x", "y"):
@@ -129,15 +133,18 @@ class TrajectoryDiffusion:
     def loss(
         self, x0: torch.Tensor, cond: torch.Tensor, generator=None, t: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """(L_traj-gen) || eps - eps_theta(tau_t, t, c) ||^2 over the generated entries (or
-        || tau_0 - tau_theta ||^2 when the network predicts the sample); t [B] is drawn
+        """(L_traj-gen) || eps - eps_theta(tau_t, t, c) ||^2 over the generated entries (or the
+        same error of the sample or of v, whichever the network predicts); t [B] is drawn
         uniformly unless given."""
         if t is None:
             t = torch.randint(0, self.config.n_steps, (x0.shape[0],), generator=generator)
         noise = torch.randn(x0.shape, generator=generator)
         x_t = self.inpaint(self.schedule.q_sample(x0, t, noise), cond)
         mask = self._free_mask()
-        target = noise if self.config.prediction == "epsilon" else x0
+        target = {"epsilon": noise, "sample": x0}.get(self.config.prediction)
+        if target is None:  # v
+            s = self.schedule
+            target = s._at(s.sqrt_abar, t, x0) * noise - s._at(s.sqrt_one_minus_abar, t, x0) * x0
         error = (self.model(x_t, t, cond) - target).square() * mask
         return error.sum() / (mask.sum() * x0.shape[0])
 
@@ -184,12 +191,15 @@ class TrajectoryDiffusion:
         return out
 
     def predict_noise(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """eps_theta(x_t, t, c), derived from the predicted sample when the network predicts it."""
+        """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those."""
         out = self.model(x, t, cond)
         if self.config.prediction == "epsilon":
             return out
         s = self.schedule
-        return (x - s._at(s.sqrt_abar, t, x) * out) / s._at(s.sqrt_one_minus_abar, t, x)
+        root_abar, root_rest = s._at(s.sqrt_abar, t, x), s._at(s.sqrt_one_minus_abar, t, x)
+        if self.config.prediction == "v":  # x_t = a tau_0 + b eps, v = a eps - b tau_0
+            return root_abar * out + root_rest * x
+        return (x - root_abar * out) / root_rest
 
     def _ddpm(self, x, cond, generator, guide: Guide | None):
         for t in reversed(range(self.config.n_steps)):

@@ -34,8 +34,8 @@ class DiffusionStageConfig(EdgeConfig):
 
     n_steps: int = Field(256, ge=1, description="Denoising steps T.")
     schedule: Literal["linear", "cosine"] = Field("cosine", description="Noise schedule.")
-    prediction: Literal["sample", "epsilon"] = Field(
-        "sample", description="Network target: the clean trajectory or the noise."
+    prediction: Literal["sample", "epsilon", "v"] = Field(
+        "sample", description="Network target: the clean trajectory, the noise or v."
     )
     dim: int = Field(16, ge=1, description="U-Net channels at the first level.")
     dim_mults: list[Annotated[int, Ge(1)]] = Field(
