@@ -72,3 +72,5 @@ bench: install
 	$(PY) benchmarks/diffusion_speed.py
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
+	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
+	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans

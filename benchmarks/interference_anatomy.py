@@ -1,0 +1,80 @@
+"""Where the interference of the latest guided_plans can come from: travel against rest.
+
+For every (scenario, method) of the latest `guided_plans` materialisation (run `make run`
+first) it reports, over repeats and robots:
+  arrival step   the first step within the goal radius (0.5 m) of the robot's goal;
+  moving share   arrival / H: the most R_agent could reach if robots interfered only while
+                 travelling (once arrived, robots rest at their goals, the scenario's
+                 offsets apart, so no pair is within rho_agent there);
+  travel gap     the mean distance to the nearest other robot while travelling;
+  R_agent        the metric itself (DESIGN section 1), for comparison.
+Prints a table and, last, one JSON line.
+
+Run (after make run): MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster \\
+     .venv/bin/python benchmarks/interference_anatomy.py
+"""
+
+from __future__ import annotations
+
+import json
+
+import dagster as dg
+import numpy as np
+
+from mrdiff.metrics import RHO_AGENT
+from mrdiff.planning import joint_positions
+from pipeline.storage import load_latest
+
+GOAL_RADIUS = 0.5
+
+
+def anatomy(positions: np.ndarray) -> dict[str, np.ndarray]:
+    """Per robot of one joint plan [N, H, 2]: arrival step and mean travel gap (m)."""
+    n, horizon, _ = positions.shape
+    to_goal = np.linalg.norm(positions - positions[:, -1:], axis=-1)  # the last state is the goal
+    arrival = np.argmax(to_goal < GOAL_RADIUS, axis=1)
+    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    gaps[np.arange(n), np.arange(n)] = np.inf
+    nearest = gaps.min(axis=1)
+    travel_gap = np.array([nearest[i, : max(a, 1)].mean() for i, a in enumerate(arrival)])
+    r_agent = 100 * (nearest < RHO_AGENT).mean(axis=1)
+    return {"arrival": arrival, "travel_gap": travel_gap, "r_agent": r_agent, "horizon": horizon}
+
+
+def main() -> None:
+    with dg.DagsterInstance.get() as instance:
+        plans = load_latest(instance, "guided_plans")
+    rows: dict[tuple[str, str], dict[str, list]] = {}
+    for (scenario, method, _repeat), positions in joint_positions(plans).items():
+        one = anatomy(positions)
+        row = rows.setdefault((scenario, method), {"arrival": [], "gap": [], "r_agent": []})
+        row["arrival"] += one["arrival"].tolist()
+        row["gap"] += one["travel_gap"].tolist()
+        row["r_agent"] += one["r_agent"].tolist()
+        row["horizon"] = one["horizon"]
+    out = []
+    print("scenario  method            arrival (p10-p90)   moving share %  travel gap m  R_agent %")
+    for (scenario, method), row in rows.items():
+        arrival = np.asarray(row["arrival"])
+        result = {
+            "scenario": scenario,
+            "method": method,
+            "arrival_median": float(np.median(arrival)),
+            "arrival_p10": float(np.percentile(arrival, 10)),
+            "arrival_p90": float(np.percentile(arrival, 90)),
+            "moving_share": float(100 * arrival.mean() / row["horizon"]),
+            "travel_gap_m": float(np.mean(row["gap"])),
+            "r_agent": float(np.mean(row["r_agent"])),
+        }
+        out.append(result)
+        print(
+            f"{scenario:<9} {method:<17} {result['arrival_median']:5.0f} "
+            f"({result['arrival_p10']:.0f}-{result['arrival_p90']:.0f})"
+            f"        {result['moving_share']:5.1f}        {result['travel_gap_m']:5.2f}"
+            f"        {result['r_agent']:5.1f}"
+        )
+    print(json.dumps({"rows": out}))
+
+
+if __name__ == "__main__":
+    main()
