@@ -189,17 +189,22 @@ def test_config_errors_name_the_field():
         DiffusionConfig(prediction="x0")
 
 
-def test_sample_prediction_trains_and_its_noise_round_trips():
+def _trained_on_toy(prediction: str):
+    """A tiny model trained to convergence on the toy table, with its loss curves."""
     config = DiffusionConfig(
         n_steps=16,
         dim=8,
         dim_mults=(1, 2),
         epochs=100,
         learning_rate=3e-3,
-        prediction="sample",
+        prediction=prediction,
         torch_threads=1,
     )
-    model, info = train_diffusion(_toy_table(16), config)
+    return train_diffusion(_toy_table(16), config)
+
+
+def test_sample_prediction_trains_and_its_noise_round_trips():
+    model, info = _trained_on_toy("sample")
     assert info["epoch_loss"][-1] < info["epoch_loss"][0] / 3
     x, cond = torch.randn(3, 16, 4), torch.randn(3, 4)
     t = torch.tensor([0, 7, 15])
@@ -213,16 +218,7 @@ def test_sample_prediction_trains_and_its_noise_round_trips():
 
 
 def test_v_prediction_trains_and_its_noise_and_target_round_trip():
-    config = DiffusionConfig(
-        n_steps=16,
-        dim=8,
-        dim_mults=(1, 2),
-        epochs=100,
-        learning_rate=3e-3,
-        prediction="v",
-        torch_threads=1,
-    )
-    model, info = train_diffusion(_toy_table(16), config)
+    model, info = _trained_on_toy("v")
     # v keeps more of the noise than the sample does, so its loss floor is higher.
     assert info["epoch_loss"][-1] < info["epoch_loss"][0] / 2.5
     x, cond = torch.randn(3, 16, 4), torch.randn(3, 4)
@@ -236,7 +232,8 @@ def test_v_prediction_trains_and_its_noise_and_target_round_trip():
     torch.testing.assert_close(s.predict_x0(x, t, eps), a * x - b * v, atol=1e-4, rtol=0)
     torch.testing.assert_close(eps, a * v + b * x, atol=1e-6, rtol=0)
     # The loss's target is that v: a network that outputs it exactly has zero loss.
-    x0 = model.normalise(torch.tensor(trajectory_array(_toy_table(16), config.columns)[0][:3]))
+    states, _ = trajectory_array(_toy_table(16), model.config.columns)
+    x0 = model.normalise(torch.tensor(states[:3]))
     noise = torch.randn(x0.shape, generator=torch.Generator().manual_seed(1))
     target = a * noise - b * x0
     model.model.forward = lambda x_t, tt, c: target  # the ideal network
