@@ -21,7 +21,7 @@ import json
 import dagster as dg
 import numpy as np
 
-from mrdiff.metrics import RHO_AGENT
+from mrdiff.metrics import RHO_AGENT, nearest_neighbour_distance
 from mrdiff.planning import joint_positions
 from pipeline.storage import load_latest
 
@@ -30,12 +30,10 @@ GOAL_RADIUS = 0.5
 
 def anatomy(positions: np.ndarray) -> dict[str, np.ndarray]:
     """Per robot of one joint plan [N, H, 2]: arrival step and mean travel gap (m)."""
-    n, horizon, _ = positions.shape
+    horizon = positions.shape[1]
     to_goal = np.linalg.norm(positions - positions[:, -1:], axis=-1)  # the last state is the goal
     arrival = np.argmax(to_goal < GOAL_RADIUS, axis=1)
-    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
-    gaps[np.arange(n), np.arange(n)] = np.inf
-    nearest = gaps.min(axis=1)
+    nearest = nearest_neighbour_distance(positions)
     travel_gap = np.array([nearest[i, : max(a, 1)].mean() for i, a in enumerate(arrival)])
     r_agent = 100 * (nearest < RHO_AGENT).mean(axis=1)
     return {"arrival": arrival, "travel_gap": travel_gap, "r_agent": r_agent, "horizon": horizon}

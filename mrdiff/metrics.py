@@ -13,12 +13,20 @@ import numpy as np
 from mrdiff.maze import Maze
 from mrdiff.sim.car import ROBOT_RADIUS
 
-__all__ = ["plan_quality", "interference", "RHO_OBS", "RHO_AGENT"]
+__all__ = ["plan_quality", "interference", "nearest_neighbour_distance", "RHO_OBS", "RHO_AGENT"]
 
 RHO_OBS = ROBOT_RADIUS
 """The paper's obstacle interference threshold rho_obs = 0.254 m (one robot radius)."""
 RHO_AGENT = 2 * ROBOT_RADIUS
 """The paper's agent interference threshold rho_agent = 0.508 m (two radii: bumpers touch)."""
+
+
+def nearest_neighbour_distance(positions: np.ndarray) -> np.ndarray:
+    """[N, H]: each robot's distance to its closest other robot at each step, of [N, H, 2]."""
+    n = len(positions)
+    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)  # [N, N, H]
+    gaps[np.arange(n), np.arange(n)] = np.inf
+    return gaps.min(axis=1)
 
 
 def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[str, float]:
@@ -32,10 +40,8 @@ def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[s
         raise ValueError(f"positions must be [N >= 2, H, 2], got {positions.shape}")
     if not np.isfinite(positions).all():
         raise ValueError("positions hold NaN or inf: the interference rates are undefined")
-    n, horizon, _ = positions.shape
-    gaps = np.linalg.norm(positions[:, None] - positions[None], axis=-1)  # [N, N, H]
-    gaps[np.arange(n), np.arange(n)] = np.inf
-    nearest = gaps.min(axis=1)  # [N, H]: each robot's distance to its closest neighbour
+    horizon = positions.shape[1]
+    nearest = nearest_neighbour_distance(positions)
     t_agent = (nearest < RHO_AGENT).sum(axis=1)
     t_obs = (maze.sdf(positions) < RHO_OBS).sum(axis=1)
     steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
