@@ -141,9 +141,12 @@ class TrajectoryDiffusion:
         noise = torch.randn(x0.shape, generator=generator)
         x_t = self.inpaint(self.schedule.q_sample(x0, t, noise), cond)
         mask = self._free_mask()
-        target = {"epsilon": noise, "sample": x0}.get(self.config.prediction)
-        if target is None:  # v
-            s = self.schedule
+        s = self.schedule
+        if self.config.prediction == "epsilon":
+            target = noise
+        elif self.config.prediction == "sample":
+            target = x0
+        else:  # v = sqrt(abar) eps - sqrt(1 - abar) tau_0
             target = s._at(s.sqrt_abar, t, x0) * noise - s._at(s.sqrt_one_minus_abar, t, x0) * x0
         error = (self.model(x_t, t, cond) - target).square() * mask
         return error.sum() / (mask.sum() * x0.shape[0])
