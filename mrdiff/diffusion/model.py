@@ -141,13 +141,12 @@ class TrajectoryDiffusion:
         noise = torch.randn(x0.shape, generator=generator)
         x_t = self.inpaint(self.schedule.q_sample(x0, t, noise), cond)
         mask = self._free_mask()
-        s = self.schedule
         if self.config.prediction == "epsilon":
             target = noise
         elif self.config.prediction == "sample":
             target = x0
-        else:  # v = sqrt(abar) eps - sqrt(1 - abar) tau_0
-            target = s._at(s.sqrt_abar, t, x0) * noise - s._at(s.sqrt_one_minus_abar, t, x0) * x0
+        else:
+            target = self.schedule.v_target(x0, t, noise)
         error = (self.model(x_t, t, cond) - target).square() * mask
         return error.sum() / (mask.sum() * x0.shape[0])
 
@@ -198,11 +197,9 @@ class TrajectoryDiffusion:
         out = self.model(x, t, cond)
         if self.config.prediction == "epsilon":
             return out
-        s = self.schedule
-        root_abar, root_rest = s._at(s.sqrt_abar, t, x), s._at(s.sqrt_one_minus_abar, t, x)
-        if self.config.prediction == "v":  # x_t = a tau_0 + b eps, v = a eps - b tau_0
-            return root_abar * out + root_rest * x
-        return (x - root_abar * out) / root_rest
+        if self.config.prediction == "v":
+            return self.schedule.noise_from_v(x, t, out)
+        return self.schedule.noise_from_x0(x, t, out)
 
     def _ddpm(self, x, cond, generator, guide: Guide | None):
         for t in reversed(range(self.config.n_steps)):

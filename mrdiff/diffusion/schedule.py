@@ -81,6 +81,24 @@ class NoiseSchedule:
             self.sqrt_abar, t, x_t
         )
 
+    def noise_from_x0(self, x_t: torch.Tensor, t: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
+        """The eps that, with x_t, gives back x0 (the inverse of predict_x0)."""
+        return (x_t - self._at(self.sqrt_abar, t, x_t) * x0) / self._at(
+            self.sqrt_one_minus_abar, t, x_t
+        )
+
+    def v_target(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """v = sqrt(abar_t) eps - sqrt(1 - abar_t) tau_0 (Salimans and Ho 2022)."""
+        return (
+            self._at(self.sqrt_abar, t, x0) * noise - self._at(self.sqrt_one_minus_abar, t, x0) * x0
+        )
+
+    def noise_from_v(self, x_t: torch.Tensor, t: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """eps = sqrt(abar_t) v + sqrt(1 - abar_t) x_t (from the forward marginal and v)."""
+        return (
+            self._at(self.sqrt_abar, t, x_t) * v + self._at(self.sqrt_one_minus_abar, t, x_t) * x_t
+        )
+
     def posterior_mean(self, x0: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Mean of q(tau_t-1 | tau_t, tau_0); with tau_0 predicted from eps it is (rev)."""
         return self._at(self.coef_x0, t, x_t) * x0 + self._at(self.coef_xt, t, x_t) * x_t
