@@ -7,7 +7,7 @@ first) it reports, over repeats and robots:
                  travelling (once arrived, robots rest at their goals, the scenario's
                  offsets apart, so no pair is within rho_agent there);
   travel gap     the mean distance to the nearest other robot while travelling;
-  R_agent        the metric itself (DESIGN section 1), for comparison.
+  R_agent        the metric itself, as metric_table computes it (`evaluate_plans`).
 Prints a table and, last, one JSON line.
 
 Run (after make run): MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster \\
@@ -21,8 +21,8 @@ import json
 import dagster as dg
 import numpy as np
 
-from mrdiff.metrics import RHO_AGENT, nearest_neighbour_distance
-from mrdiff.planning import joint_positions
+from mrdiff.metrics import nearest_neighbour_distance
+from mrdiff.planning import evaluate_plans, joint_positions
 from pipeline.storage import load_latest
 
 GOAL_RADIUS = 0.5
@@ -35,20 +35,19 @@ def anatomy(positions: np.ndarray) -> dict[str, np.ndarray]:
     arrival = np.argmax(to_goal < GOAL_RADIUS, axis=1)
     nearest = nearest_neighbour_distance(positions)
     travel_gap = np.array([nearest[i, : max(a, 1)].mean() for i, a in enumerate(arrival)])
-    r_agent = 100 * (nearest < RHO_AGENT).mean(axis=1)
-    return {"arrival": arrival, "travel_gap": travel_gap, "r_agent": r_agent, "horizon": horizon}
+    return {"arrival": arrival, "travel_gap": travel_gap, "horizon": horizon}
 
 
 def main() -> None:
     with dg.DagsterInstance.get() as instance:
         plans = load_latest(instance, "guided_plans")
+    r_agent = evaluate_plans(plans).groupby(["scenario", "method"]).r_agent.mean()
     rows: dict[tuple[str, str], dict[str, list]] = {}
     for (scenario, method, _repeat), positions in joint_positions(plans).items():
         one = anatomy(positions)
-        row = rows.setdefault((scenario, method), {"arrival": [], "gap": [], "r_agent": []})
+        row = rows.setdefault((scenario, method), {"arrival": [], "gap": []})
         row["arrival"] += one["arrival"].tolist()
         row["gap"] += one["travel_gap"].tolist()
-        row["r_agent"] += one["r_agent"].tolist()
         row["horizon"] = one["horizon"]
     out = []
     print("scenario  method            arrival (p10-p90)   moving share %  travel gap m  R_agent %")
@@ -62,7 +61,7 @@ def main() -> None:
             "arrival_p90": float(np.percentile(arrival, 90)),
             "moving_share": float(100 * arrival.mean() / row["horizon"]),
             "travel_gap_m": float(np.mean(row["gap"])),
-            "r_agent": float(np.mean(row["r_agent"])),
+            "r_agent": float(r_agent[(scenario, method)]),
         }
         out.append(result)
         print(
