@@ -8,7 +8,7 @@ import numpy as np
 from mrdiff.maze import Maze
 from mrdiff.sim.car import CAR_XML, SimConfig
 
-__all__ = ["maze_world", "open_world", "car_prefix"]
+__all__ = ["maze_world", "open_world", "car_prefix", "CONTACT_SENSORS"]
 
 _WALL_RGBA = [0.55, 0.55, 0.6, 1.0]
 _CAR_RGBA = np.array(
@@ -61,8 +61,30 @@ def _attach_cars(spec: mujoco.MjSpec, n_cars: int, spacing_origin: np.ndarray) -
         frame.attach_body(car.body("car"), car_prefix(i), "")
 
 
-def maze_world(maze: Maze, n_cars: int = 1, sim: SimConfig | None = None) -> mujoco.MjModel:
-    """The maze's walls and outer boundary as boxes of its wall height, with n_cars cars."""
+# Per car, the number of contacts in MuJoCo's contact list (a "found" contact sensor):
+# car_bumper touches only other cars' capsules, bumper only walls (the world body's geoms).
+CONTACT_SENSORS = {"car": ("car_bumper", None), "wall": ("bumper", "world")}
+
+
+def _add_contact_sensors(spec: mujoco.MjSpec, n_cars: int) -> None:
+    for i in range(n_cars):
+        for kind, (geom, other) in CONTACT_SENSORS.items():
+            spec.add_sensor(
+                name=f"{car_prefix(i)}{kind}_contact",
+                type=mujoco.mjtSensor.mjSENS_CONTACT,
+                objtype=mujoco.mjtObj.mjOBJ_GEOM,
+                objname=f"{car_prefix(i)}{geom}",
+                reftype=mujoco.mjtObj.mjOBJ_BODY if other else mujoco.mjtObj.mjOBJ_UNKNOWN,
+                refname=other or "",
+                intprm=[1, 0, 1],  # data "found", no reduction, one slot: the match count
+            )
+
+
+def maze_world(
+    maze: Maze, n_cars: int = 1, sim: SimConfig | None = None, *, contact_sensors: bool = False
+) -> mujoco.MjModel:
+    """The maze's walls and outer boundary as boxes of its wall height, with n_cars cars;
+    with contact_sensors, the sensors of CONTACT_SENSORS for every car."""
     sim = sim or SimConfig()
     x0, y0, x1, y1 = maze.arena
     t = _BOUNDARY_THICKNESS
@@ -81,6 +103,8 @@ def maze_world(maze: Maze, n_cars: int = 1, sim: SimConfig | None = None) -> muj
         _add_box(spec, f"wall{i}", box, maze.wall_height)
     free = maze.sample_free_points(1, np.random.default_rng(0), clearance=0.5)[0]
     _attach_cars(spec, n_cars, free)
+    if contact_sensors:
+        _add_contact_sensors(spec, n_cars)
     return spec.compile()
 
 
