@@ -21,8 +21,10 @@ from typing import Any
 
 import dagster as dg
 
+from pipeline.lineage import InputDataset, source_tags
+from pipeline.progress import STAGES, Heartbeat, Measure, Progress
 from pipeline.storage import StoreError, Versioned, VersionedIOManager, read_record, write_entry
-from pipeline.tracking import MlflowTracking, TrackedRun
+from pipeline.tracking import MlflowTracking
 
 Log = Callable[[int, Mapping[str, float]], None]
 
@@ -63,6 +65,8 @@ class UpstreamVersion:
 
     data_version: str
     mlflow_run_id: str | None
+    path: str | None = None
+    """The stored value's directory (the materialisation's ``path``)."""
 
 
 def _json_default(obj: Any) -> Any:
@@ -114,8 +118,26 @@ def upstream_versions(context: dg.AssetExecutionContext) -> dict[str, UpstreamVe
         # An upstream without a data version still changes the key at each materialisation.
         version = (mat.tags or {}).get("dagster/data_version") or f"event-{event.storage_id}"
         run = mat.metadata.get("mlflow_source_run_id")
-        out[name] = UpstreamVersion(version, run.value if run is not None else None)
+        path = mat.metadata.get("path")
+        out[name] = UpstreamVersion(
+            version, run.value if run is not None else None, path.value if path else None
+        )
     return out
+
+
+def input_datasets(upstream: Mapping[str, UpstreamVersion]) -> list[InputDataset]:
+    """Each upstream as an MLflow input: its data version and its stored value file."""
+    inputs = []
+    for name, up in upstream.items():
+        source = None
+        if up.path:
+            directory = Path(up.path)
+            try:  # the value file itself when its record says which it is
+                source = directory / read_record(directory, asset=name)["value_file"]
+            except (StoreError, KeyError):
+                source = directory
+        inputs.append(InputDataset(name, up.data_version, source, up.mlflow_run_id))
+    return inputs
 
 
 def _metadata_value(key: str, value: Any) -> dg.MetadataValue:
@@ -162,21 +184,6 @@ def _store_for(context: dg.AssetExecutionContext) -> VersionedIOManager:
     return store
 
 
-def _echoing(run: TrackedRun, context: dg.AssetExecutionContext, every: int) -> Log:
-    """``run.log`` that also writes every ``every``-th call (and the first) to the Dagster log."""
-    calls = 0
-
-    def log(step: int, metrics: Mapping[str, float]) -> None:
-        nonlocal calls
-        run.log(step, metrics)
-        if calls % every == 0:
-            summary = " ".join(f"{k}={float(v):.4g}" for k, v in metrics.items())
-            context.log.info(f"step {step}: {summary}")
-        calls += 1
-
-    return log
-
-
 def _output(version: str, metadata: dict[str, dg.MetadataValue], value: Any) -> dg.Output:
     # data_version on Output is marked beta in Dagster 1.13; it is the documented way.
     with warnings.catch_warnings():
@@ -192,14 +199,16 @@ def materialize(
     *,
     config: Any,
     compute: Callable[[Log], StageResult],
-    echo_every: int = 100,
+    progress: Measure | None = None,
 ) -> dg.Output:
     """Materialise the current asset: replay a cached result or run ``compute(log)``.
 
     ``config``: the stage's mrdiff config (dataclass or dict); it is the MLflow params and
     part of the cache key. ``compute`` is called only on a cache miss, with the MLflow
     ``log(step, metrics)`` callback; upstream values it needs come from the asset's
-    arguments or, loaded lazily, from ``storage.load_upstream``.
+    arguments or, loaded lazily, from ``storage.load_upstream``. ``progress``: how the
+    stage measures how far it is (default: its entry in ``progress.STAGES``); the
+    callback reports share done, elapsed time, ETA and key figures every few seconds.
     """
     asset = context.asset_key.to_user_string()
     code_version = context.assets_def.code_versions_by_key.get(context.asset_key)
@@ -215,17 +224,25 @@ def materialize(
         "dagster.code_version": code_version,
         "mrdiff.cache_key": key,
         **{f"mrdiff.upstream.{a}": u.mlflow_run_id for a, u in upstream.items() if u.mlflow_run_id},
+        **source_tags(context.assets_def.op.compute_fn.decorated_fn),
     }
+    inputs = input_datasets(upstream)
     cached = store.finished_entry(context.asset_key, key)
     if cached is not None:
-        return _replay(context, tracking, key, *cached, tags=tags, params=params)
+        return _replay(context, tracking, key, *cached, tags=tags, params=params, inputs=inputs)
 
     start = time.monotonic()
     with tracking.open_run(
-        asset_key=asset, tags={**tags, "mrdiff.cache_hit": "false"}, params=params
+        asset_key=asset, tags={**tags, "mrdiff.cache_hit": "false"}, params=params, inputs=inputs
     ) as run:
         context.log.info(f"cache miss {key[:12]}; MLflow run {run.url}")
-        result = compute(_echoing(run, context, echo_every))
+        reporter = Progress(
+            asset, progress or STAGES.get(asset), params, say=context.log.info, record=run.log
+        )
+        with Heartbeat(reporter, reporter.every_s):
+            result = compute(reporter)
+        if reporter.elapsed() >= reporter.every_s:  # a closing line for a long stage
+            reporter.finish()
         if not isinstance(result, StageResult):
             raise TypeError(
                 f"compute of {asset!r} returned {type(result).__name__}, not StageResult"
@@ -290,13 +307,14 @@ def _replay(
     *,
     tags: dict[str, str],
     params: dict[str, Any],
+    inputs: list[InputDataset],
 ) -> dg.Output:
     """A cache hit: an MLflow run that points at the source run, and the recorded metadata."""
     asset = context.asset_key.to_user_string()
     source_id = record.get("mlflow_run_id", "")
     source_url = record.get("mlflow_url", "")
     hit_tags = {**tags, "mrdiff.cache_hit": "true", "mrdiff.source_run_id": source_id}
-    with tracking.open_run(asset_key=asset, tags=hit_tags, params=params) as run:
+    with tracking.open_run(asset_key=asset, tags=hit_tags, params=params, inputs=inputs) as run:
         context.log.info(f"cache hit {key[:12]}: value of MLflow run {source_url or source_id}")
     metadata: dict[str, dg.MetadataValue] = {}
     if record.get("metadata"):

@@ -12,7 +12,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,7 @@ from mlflow.exceptions import MlflowException
 from pydantic import PrivateAttr
 
 from pipeline import home
+from pipeline.lineage import InputDataset, dataset_inputs, owner_tags, reap_dead_runs
 
 # MLflow rejects longer param values (mlflow.utils.validation.MAX_PARAM_VAL_LENGTH).
 MAX_PARAM_LENGTH = 6000
@@ -42,6 +43,9 @@ FLUSH_EVERY_S = 2.0
 FLUSH_EVERY_N = 500
 BATCH_METRICS = 1000  # MLflow's log_batch limits
 BATCH_PARAMS = 100
+
+# MLflow 3 opens an experiment without this tag in its GenAI view ("send your first trace").
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 
 
 class TrackingUnavailable(RuntimeError):
@@ -159,15 +163,20 @@ class MlflowTracking(dg.ConfigurableResource):
     tracking URI is http, else ``http://127.0.0.1:5000`` (``mlflow ui`` defaults)."""
 
     _experiment_id: str | None = PrivateAttr(default=None)
+    _reaped: bool = PrivateAttr(default=False)
 
     def resolved_uri(self) -> str:
         return self.tracking_uri or home.mlflow_tracking_uri()
 
-    def run_url(self, experiment_id: str, run_id: str) -> str:
-        """Link to a run in the MLflow UI."""
+    def runs_url(self, experiment_id: str) -> str:
+        """Link to the experiment's runs table in the MLflow UI."""
         uri = self.resolved_uri()
         base = self.ui_url or (uri if _is_http(uri) else "http://127.0.0.1:5000")
-        return f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs/{run_id}"
+        return f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs"
+
+    def run_url(self, experiment_id: str, run_id: str) -> str:
+        """Link to a run in the MLflow UI."""
+        return f"{self.runs_url(experiment_id)}/{run_id}"
 
     def connect(self) -> tuple[MlflowClient, str]:
         """A client on the tracking store and the experiment id (created when missing)."""
@@ -196,7 +205,9 @@ class MlflowTracking(dg.ConfigurableResource):
             # A tracking server chooses (and may proxy) its own artifact store.
             location = None if _is_http(uri) else f"{home.mlflow_artifact_root()}/{self.experiment}"
             try:
-                return client.create_experiment(self.experiment, artifact_location=location)
+                return client.create_experiment(
+                    self.experiment, artifact_location=location, tags=EXPERIMENT_KIND
+                )
             except MlflowException:
                 # Another process created it first (no lock for non-sqlite stores).
                 exp = client.get_experiment_by_name(self.experiment)
@@ -208,22 +219,43 @@ class MlflowTracking(dg.ConfigurableResource):
                 f"(mlflow experiments restore --experiment-id {exp.experiment_id}) "
                 "or configure another experiment"
             )
+        # An experiment made before the tag existed gets it; one a user re-tagged keeps its.
+        for key, value in EXPERIMENT_KIND.items():
+            if key not in exp.tags:
+                client.set_experiment_tag(exp.experiment_id, key, value)
         return exp.experiment_id
 
     @contextmanager
     def open_run(
-        self, *, asset_key: str, tags: Mapping[str, str], params: Any
+        self,
+        *,
+        asset_key: str,
+        tags: Mapping[str, str],
+        params: Any,
+        inputs: Sequence[InputDataset] = (),
     ) -> Iterator[TrackedRun]:
         """An MLflow run named ``asset_key``: FINISHED on success, FAILED on an error.
 
         ``params`` may be nested (dicts, dataclasses, Dagster configs); it is flattened.
+        ``inputs`` are logged as the run's datasets. The run is tagged with this host, pid
+        and home; the first run a resource opens closes this home's runs whose process died.
         """
         client, exp_id = self.connect()
-        run = client.create_run(exp_id, run_name=asset_key, tags=dict(tags))
+        if not self._reaped:
+            self._reaped = True
+            for dead in reap_dead_runs(client, exp_id):
+                dg.get_dagster_logger().warning(
+                    f"MLflow run {self.run_url(exp_id, dead)} was left RUNNING by a killed "
+                    "process; marked KILLED"
+                )
+        run = client.create_run(exp_id, run_name=asset_key, tags={**tags, **owner_tags()})
         run_id = run.info.run_id
         tracked = TrackedRun(client, run_id, exp_id, self.run_url(exp_id, run_id))
         try:
             tracked.log_params(flatten_params(params))
+            datasets = dataset_inputs(inputs)
+            if datasets:
+                client.log_inputs(run_id, datasets=datasets)
             yield tracked
             tracked.flush()
         except BaseException as exc:

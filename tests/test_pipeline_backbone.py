@@ -7,7 +7,9 @@ size) and ``total`` (a dict computed from ``numbers``). ``CALLS`` counts how oft
 
 import dataclasses
 import json
+import os
 import socket
+import subprocess
 import time
 from collections import Counter
 
@@ -19,7 +21,7 @@ import torch
 from matplotlib.figure import Figure
 from mlflow import MlflowClient
 
-from pipeline import home
+from pipeline import home, lineage
 from pipeline.stage import StageResult, cache_key, materialize
 from pipeline.storage import (
     StoreError,
@@ -151,6 +153,11 @@ def version(result, name):
     return mat(result, name).tags["dagster/data_version"]
 
 
+def git_head() -> str:
+    out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=home.REPO_ROOT, capture_output=True)
+    return out.stdout.decode().strip()
+
+
 def mlflow_client() -> MlflowClient:
     return MlflowClient(tracking_uri=home.mlflow_tracking_uri())
 
@@ -213,6 +220,7 @@ def test_interrupted_write_leaves_no_version(tmp_path):
 
 
 def test_first_run_computes_then_cache_hits(instance):
+    lineage.git_state.cache_clear()  # the commit as of now, not of an earlier test
     first = run(instance, numbers={"seed": 1})
     assert CALLS == {"numbers": 1, "total": 1}
     second = run(instance, numbers={"seed": 1})
@@ -227,7 +235,8 @@ def test_first_run_computes_then_cache_hits(instance):
     assert meta(second, "numbers", "table_head") == meta(first, "numbers", "table_head")
     assert meta(first, "numbers", "mlflow_url").endswith(meta(first, "numbers", "mlflow_run_id"))
     messages = [entry.user_message for entry in instance.all_logs(first.run_id)]
-    assert any("step 0: loss=1 diverged=nan" in m for m in messages)  # echoed to Dagster
+    # The first call is reported at once (a sign of life), the rest throttled by time.
+    assert "numbers: step 0, 0 s elapsed; loss=1 diverged=nan" in messages
 
     client = mlflow_client()
     runs = {}
@@ -251,6 +260,31 @@ def test_first_run_computes_then_cache_hits(instance):
         total_tags = runs[result.run_id, "total"].data.tags
         assert total_tags["mrdiff.upstream.numbers"] == numbers_run.info.run_id
     assert "mrdiff.upstream.numbers" not in numbers_run.data.tags
+    # Each input is an MLflow dataset: digest = the upstream's data version (MLflow keeps 36
+    # characters, the whole version is an input tag), source = the stored value file.
+    numbers_version = version(first, "numbers")
+    for result in (first, second):
+        (dataset_input,) = runs[result.run_id, "total"].inputs.dataset_inputs
+        dataset = dataset_input.dataset
+        assert (dataset.name, dataset.digest) == ("numbers", numbers_version[:36])
+        assert json.loads(dataset.source) == {
+            "uri": (home.store_root() / "numbers" / numbers_version / "value.parquet").as_uri()
+        }
+        input_tags = {t.key: t.value for t in dataset_input.tags}
+        assert input_tags["mrdiff.data_version"] == numbers_version
+        assert input_tags["mrdiff.source_run_id"] == numbers_run.info.run_id
+    assert numbers_run.inputs.dataset_inputs == []  # no upstream
+    # Source tags: the defining module and, in a git checkout, its commit.
+    checkout = (home.REPO_ROOT / ".git").exists()
+    commit = git_head() if checkout else None
+    for mlflow_run in runs.values():
+        tags = mlflow_run.data.tags
+        assert tags["mlflow.source.name"] == "tests/test_pipeline_backbone.py"
+        assert tags.get("mlflow.source.git.commit") == commit
+        assert tags["mrdiff.pid"] == str(os.getpid())
+        assert tags["mrdiff.home"] == str(home.mrdiff_home())
+    experiment = client.get_experiment(numbers_run.info.experiment_id)
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
 
     run_id = numbers_run.info.run_id
     assert [a.path for a in client.list_artifacts(run_id, "figures")] == ["figures/values.png"]

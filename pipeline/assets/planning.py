@@ -109,7 +109,15 @@ def guided_plans(
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
         critic = critic_from_state(load_upstream(context, "mappo_critic"))
-        tables = [plan_scenario(model, critic, s, library_config, mazes[s.name]) for s in scenarios]
+        tables = []
+        # One method at a time, for progress between them; every method starts from the
+        # seed's noise either way, so the plans are the same as in one call.
+        for scenario in scenarios:
+            for method in library_config.methods:
+                one = dataclasses.replace(library_config, methods=(method,))
+                tables.append(plan_scenario(model, critic, scenario, one, mazes[scenario.name]))
+                seconds = float(tables[-1].plan_seconds.iloc[0])
+                log(len(tables), {"plans_done": len(tables), "plan_seconds": seconds})
         plans = pd.concat(tables, ignore_index=True)
         seconds = plans.groupby("method").plan_seconds.mean().to_dict()
         log(0, {f"plan_seconds_{m}": s for m, s in seconds.items()})
