@@ -2,9 +2,13 @@
 
 Schema (DESIGN section 3), one row per trajectory and timestep:
 traj_id int32, t int16, x y yaw vx vy float32, start_x start_y goal_x goal_y float32.
-Every trajectory has exactly `horizon` rows: t = 0 is the start state, and an episode that
-reaches the goal early is held at its final position (velocity 0) for the remaining rows.
-Episodes that do not reach the goal within horizon - 1 steps are dropped and counted.
+Every trajectory has exactly `horizon` rows and spans them (issue 13): t = 0 is the start,
+at rest, t = H-1 is exactly the goal, and the robot moves at every step in between. A
+rollout is cut at arrival, its last gap to the goal closed at its last speed, and resampled
+in time so that arrival lands on t = H-1 (`span_horizon`): the policy's own speed profile,
+slowed uniformly, so no step grows beyond one the car drove. Velocities are the finite
+differences of the resampled positions over the control period. Episodes that miss the goal,
+or cannot span the horizon within the car's top speed, are dropped and counted.
 """
 
 from __future__ import annotations
@@ -21,12 +25,15 @@ from mrdiff.envs.maze_nav import MazeNavVecEnv
 from mrdiff.maze import Maze, load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.rl.ppo import LogFn
+from mrdiff.sim.car import SimConfig, car_geometry
 
 __all__ = [
     "TrajectoryConfig",
     "TRAJECTORY_SCHEMA",
     "collect_trajectories",
     "trajectory_problems",
+    "span_horizon",
+    "arrival_steps",
     "STATE_COLUMNS",
 ]
 
@@ -36,6 +43,11 @@ TRAJECTORY_SCHEMA = pa.schema(
     + [(c, pa.float32()) for c in STATE_COLUMNS]
     + [(c, pa.float32()) for c in ("start_x", "start_y", "goal_x", "goal_y")]
 )
+
+ENDPOINT_TOLERANCE = 1e-3
+"""How far (m) the first and last states may be from the start and goal: float32 rounding."""
+HELD_STEP = 1e-3
+"""A step shorter than this (m) is a held (zero-motion) row."""
 
 
 @dataclass(frozen=True)
@@ -63,11 +75,16 @@ class TrajectoryConfig:
     """Sample actions from the policy (diverse data) rather than take its mean."""
     seed: int = 0
 
+    @property
+    def max_step(self) -> float:
+        """The car's top speed times the control period: the longest drivable step (m)."""
+        return car_geometry().top_speed * SimConfig().control_period
+
     def __post_init__(self) -> None:
         if self.n_trajectories < 1 or self.batch < 1:
             raise ValueError("n_trajectories and batch must be >= 1")
-        if self.horizon < 2:
-            raise ValueError(f"horizon must be >= 2, got {self.horizon}")
+        if self.horizon < 3:
+            raise ValueError(f"horizon must be >= 3, got {self.horizon}")
         if not 0.0 <= self.corner_share <= 1.0:
             raise ValueError(f"corner_share must be in [0, 1], got {self.corner_share}")
 
@@ -112,22 +129,34 @@ def collect_trajectories(
 ) -> tuple[pd.DataFrame, dict]:
     """Roll the stored policy out until n_trajectories episodes reached their goal.
 
-    Returns the long-format table and stats: attempted, kept, failure_share, route lengths.
+    Returns the long-format table and stats: attempted, reached, kept, failure_share,
+    too_fast (reached, but could not span the horizon at a drivable speed), and per kept
+    trajectory route_lengths (geodesic, m), path_lengths (m), mean_speeds (m/s) and
+    rollout_arrivals (the step the policy arrived at before time-scaling).
     """
     agent, policy_config = policy_from_state(policy)
     env_config = dataclasses.replace(policy_config.env, max_steps=config.horizon - 1)
     vec = MazeNavVecEnv(config.batch, env_config)
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
-    kept_states, kept_pairs, routes = [], [], []
-    attempted = 0
+    period = SimConfig().control_period
+    kept_states, kept_pairs, routes, arrivals = [], [], [], []
+    attempted = reached_total = 0
     while sum(len(s) for s in kept_states) < config.n_trajectories:
         starts, goals = _sample_pairs(vec, config, rng, config.batch)
-        states, reached = _rollout(vec, agent, starts, goals, config, rng)
+        states, arrival = _rollout(vec, agent, starts, goals, config, rng)
         attempted += config.batch
-        kept_states.append(states[reached])
-        kept_pairs.append(np.concatenate([starts, goals], axis=1)[reached])
-        routes.append(_route_lengths(vec.maze, starts[reached], goals[reached], env_config))
+        reached = np.flatnonzero(arrival >= 0)
+        reached_total += len(reached)
+        spanned = [
+            span_horizon(states[i, : arrival[i] + 1], starts[i], goals[i], config.horizon, period)
+            for i in reached
+        ]
+        ok = [i for i, s in zip(reached, spanned, strict=True) if _max_step(s) <= config.max_step]
+        kept_states.append(np.array([s for s in spanned if _max_step(s) <= config.max_step]))
+        kept_pairs.append(np.concatenate([starts, goals], axis=1)[ok])
+        routes.append(_route_lengths(vec.maze, starts[ok], goals[ok], env_config))
+        arrivals.append(arrival[ok])
         kept = sum(len(s) for s in kept_states)
         if log:
             log(attempted, {"kept": kept, "failure_share": 1 - kept / attempted})
@@ -137,22 +166,63 @@ def collect_trajectories(
                 f"{1 - kept / attempted:.2f} > max_failure_share {config.max_failure_share}); "
                 "train single_agent_policy longer or raise max_failure_share"
             )
-    states = np.concatenate(kept_states)[: config.n_trajectories]
-    pairs = np.concatenate(kept_pairs)[: config.n_trajectories]
-    route = np.concatenate(routes)[: config.n_trajectories]
+    n = config.n_trajectories
+    states = np.concatenate([s for s in kept_states if len(s)])[:n]
+    pairs = np.concatenate(kept_pairs)[:n]
     kept = sum(len(s) for s in kept_states)
+    path = np.linalg.norm(np.diff(states[..., :2], axis=1), axis=-1).sum(axis=1)
     stats = {
         "attempted": attempted,
-        "reached": kept,
+        "reached": reached_total,
+        "too_fast": reached_total - kept,
         "kept": len(states),
         "failure_share": 1.0 - kept / attempted,
-        "route_lengths": route,
+        "route_lengths": np.concatenate(routes)[:n],
+        "path_lengths": path,
+        "mean_speeds": path / ((config.horizon - 1) * period),
+        "rollout_arrivals": np.concatenate(arrivals)[:n],
     }
     return to_table(states, pairs), stats
 
 
+def _max_step(states: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(states[:, :2], axis=0), axis=-1).max())
+
+
+def span_horizon(
+    driven: np.ndarray, start: np.ndarray, goal: np.ndarray, horizon: int, control_period: float
+) -> np.ndarray:
+    """States [H, 5] spanning the horizon from the states [K, 5] an episode drove until it
+    arrived (x, y, yaw first; row 0 at the start).
+
+    The gap from the last driven position to the exact goal is closed at the last step's
+    speed; the whole motion is then resampled at H evenly spaced times,
+    so that t = 0 is exactly the start and t = H-1 exactly the goal. Slowing down uniformly
+    keeps every step at most the longest one driven. Yaw is interpolated unwrapped; vx, vy
+    are finite differences over the control period, 0 at the start (at rest).
+    """
+    xy = np.vstack([np.asarray(start, float), driven[1:, :2], np.asarray(goal, float)])
+    yaw = np.unwrap(np.r_[driven[:, 2], driven[-1, 2]])
+    steps = np.linalg.norm(np.diff(xy, axis=0), axis=-1)
+    # Duration of each segment in control steps: 1 each, the closing gap at the last speed
+    # (the mean speed, when the car had stopped).
+    last = steps[-2] if len(steps) > 1 else steps[-1]
+    speed = last if last > HELD_STEP else max(steps.mean(), HELD_STEP)
+    durations = np.r_[np.ones(len(steps) - 1), steps[-1] / speed]
+    times = np.r_[0.0, np.cumsum(durations)]
+    new_times = np.linspace(0.0, times[-1], horizon)
+    out = np.zeros((horizon, 5))
+    out[:, 0] = np.interp(new_times, times, xy[:, 0])
+    out[:, 1] = np.interp(new_times, times, xy[:, 1])
+    out[:, 2] = np.interp(new_times, times, yaw)
+    out[0, :2], out[-1, :2] = start, goal
+    out[1:, 3:5] = np.diff(out[:, :2], axis=0) / control_period
+    return out
+
+
 def _rollout(vec, agent, starts, goals, config: TrajectoryConfig, rng):
-    """States [n, H, 5] of one episode per pair, held at the final state once it ends."""
+    """States [n, H, 5] of one episode per pair until it ended, and the arrival step [n]
+    (the step whose state first lies within the goal radius; -1 where it never did)."""
     n, horizon = len(starts), config.horizon
     yaws = rng.uniform(-np.pi, np.pi, n)
     obs, _ = vec.reset(
@@ -161,7 +231,7 @@ def _rollout(vec, agent, starts, goals, config: TrajectoryConfig, rng):
     states = np.zeros((n, horizon, 5))
     states[:, 0] = vec.sim.states()[:, 0]
     finished = np.zeros(n, dtype=bool)
-    reached = np.zeros(n, dtype=bool)
+    arrival = np.full(n, -1)
     for t in range(1, horizon):
         with torch.no_grad():
             action = agent.act(torch.as_tensor(obs), deterministic=not config.stochastic)
@@ -169,10 +239,21 @@ def _rollout(vec, agent, starts, goals, config: TrajectoryConfig, rng):
         now = info["final_state"] if info else vec.sim.states()[:, 0]
         live = ~finished
         states[live, t] = now[live]
-        states[finished, t, :3] = states[finished, t - 1, :3]  # held at the goal, at rest
-        reached |= terminated & live
+        arrival[terminated & live] = t
         finished |= (terminated | truncated) & live
-    return states, reached
+        if finished.all():
+            break
+    return states, arrival
+
+
+def arrival_steps(table: pd.DataFrame) -> np.ndarray:
+    """Per trajectory, the first step whose state lies on the goal (within
+    ENDPOINT_TOLERANCE); H-1 for every trajectory that spans the horizon."""
+    ordered = table.sort_values(["traj_id", "t"])
+    n, horizon = ordered.traj_id.nunique(), int(ordered.t.max()) + 1
+    gap = np.hypot(ordered.x - ordered.goal_x, ordered.y - ordered.goal_y).to_numpy()
+    on_goal = gap.reshape(n, horizon) <= ENDPOINT_TOLERANCE
+    return np.where(on_goal.any(axis=1), on_goal.argmax(axis=1), -1)
 
 
 def to_table(states: np.ndarray, pairs: np.ndarray) -> pd.DataFrame:
@@ -190,9 +271,13 @@ def to_table(states: np.ndarray, pairs: np.ndarray) -> pd.DataFrame:
 
 
 def trajectory_problems(
-    table: pd.DataFrame, maze: Maze | str, *, horizon: int, goal_radius: float
+    table: pd.DataFrame, maze: Maze | str, *, horizon: int, max_step: float
 ) -> list[str]:
-    """What is wrong with a trajectory table, as readable lines (empty when it is valid)."""
+    """What is wrong with a trajectory table, as readable lines (empty when it is valid).
+
+    Beyond the schema, H rows, finite values, arena and walls: the first state is the start,
+    the last exactly the goal, no trajectory ends on a held (zero-motion) step, and no step
+    exceeds max_step (the car's top speed times the control period)."""
     maze = load_maze(maze) if isinstance(maze, str) else maze
     problems = []
     expected = {f.name: f.type for f in TRAJECTORY_SCHEMA}
@@ -229,11 +314,33 @@ def trajectory_problems(
             f"{int(in_wall.sum())} states lie inside a wall, e.g. traj_id {first.traj_id} "
             f"t {first.t} at ({first.x:.2f}, {first.y:.2f})"
         )
-    last = table[table.t == table.t.max()]
-    miss = np.hypot(last.x - last.goal_x, last.y - last.goal_y) > goal_radius + 1e-4
-    if miss.any():
+    if len(wrong):
+        return problems
+    ordered = table.sort_values(["traj_id", "t"])
+    n = ordered.traj_id.nunique()
+    xy = ordered[["x", "y"]].to_numpy(float).reshape(n, horizon, 2)
+    pairs = ordered[ordered.t == 0][["start_x", "start_y", "goal_x", "goal_y"]].to_numpy(float)
+    ids = ordered.traj_id.unique()
+    for row, point, name in ((0, pairs[:, :2], "start"), (-1, pairs[:, 2:], "goal")):
+        off = np.linalg.norm(xy[:, row] - point, axis=-1) > ENDPOINT_TOLERANCE
+        if off.any():
+            problems.append(
+                f"{int(off.sum())} trajectories do not {'start' if row == 0 else 'end'} on "
+                f"their {name} (within {ENDPOINT_TOLERANCE} m), e.g. traj_id {ids[off][0]}"
+            )
+    steps = np.linalg.norm(np.diff(xy, axis=1), axis=-1)
+    held = steps[:, -1] < HELD_STEP
+    if held.any():
         problems.append(
-            f"{int(miss.sum())} trajectories do not end within {goal_radius} m "
-            f"of their goal, e.g. traj_id {last.traj_id[miss].iloc[0]}"
+            f"{int(held.sum())} trajectories end on a held (zero-motion) tail: they reach the "
+            f"goal before t = {horizon - 1}, e.g. traj_id {ids[held][0]}"
+        )
+    long = steps.max(axis=1) > max_step + 1e-4
+    if long.any():
+        worst = int(np.argmax(steps.max(axis=1)))
+        problems.append(
+            f"{int(long.sum())} trajectories have a step over {max_step:.3f} m (the car's top "
+            f"speed times the control period), e.g. traj_id {ids[worst]}: "
+            f"{steps[worst].max():.3f} m"
         )
     return problems

@@ -3,7 +3,8 @@
 The sampler holds the plans of R repeats x N robots as one batch x_t [R * N, H, state] in
 the model's normalised units (row r * N + i is robot i of repeat r). A guide returns the
 term Algorithm 1 adds, scaled by Sigma_t in `NoiseSchedule.step`:
-lambda * grad_i V(X_t), the gradient taken through the unnormaliser, so V sees metres.
+lambda * grad_i V(X_t), the gradient taken through `model.states` (the unnormaliser, and
+the spline when the model denoises control points), so V sees metres.
 
 V(X) = mean_t V_phi(joint_state(p_t, v_t, target, offsets)) (`mrdiff.critic.trajectory_value`,
 the joint state the formation env's `state()` gives the critic in training). The clearance
@@ -93,7 +94,7 @@ class JointGuide:
 
     def objective(self, x: torch.Tensor) -> torch.Tensor:
         """lambda V(X) + clearance_scale C(X), summed over repeats, of x [R * N, H, state]."""
-        positions = self.model.unnormalise(x)[..., :2]
+        positions = self.model.states(x)[..., :2]
         total = x.new_zeros(())
         if self.config.scale > 0:
             joint = positions.reshape(-1, self.n_robots, *positions.shape[1:])  # [R, N, H, 2]

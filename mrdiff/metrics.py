@@ -61,16 +61,20 @@ def plan_quality(
     maze: Maze,
     *,
     max_step: float,
+    jump_ratio: float = 3.0,
 ) -> dict[str, float]:
     """Endpoint errors, wall contact and step sizes of single-robot plans [B, H, 2].
 
     wall_contact_share: share of all timesteps whose centre is within rho_obs of a wall
     (as R_obs); plans_in_wall_share: share of plans with any state inside a wall (sdf < 0);
-    step_over_share: share of plans whose largest step exceeds max_step.
+    step_over_share: share of plans whose largest step exceeds max_step; max_step_ratio: the
+    largest step over its own plan's median step (a jump, e.g. next to an inpainted end),
+    the largest over plans; jump_share: share of plans whose ratio exceeds `jump_ratio`.
     """
     positions = np.asarray(positions, dtype=float)
     clearance = maze.sdf(positions)
     steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+    ratio = steps.max(axis=1) / np.maximum(np.median(steps, axis=1), 1e-9)
     return {
         "start_error_m": float(np.abs(positions[:, 0] - starts).max()),
         "goal_error_m": float(np.abs(positions[:, -1] - goals).max()),
@@ -78,5 +82,7 @@ def plan_quality(
         "plans_in_wall_share": float((clearance < 0).any(axis=1).mean()),
         "max_step_m": float(steps.max()),
         "step_over_share": float((steps.max(axis=1) > max_step).mean()),
+        "max_step_ratio": float(ratio.max()),
+        "jump_share": float((ratio > jump_ratio).mean()),
         "mean_path_length_m": float(steps.sum(axis=1).mean()),
     }

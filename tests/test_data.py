@@ -6,7 +6,9 @@ import pytest
 from mrdiff.data import (
     TRAJECTORY_SCHEMA,
     TrajectoryConfig,
+    arrival_steps,
     collect_trajectories,
+    span_horizon,
     to_table,
     trajectory_problems,
 )
@@ -15,6 +17,7 @@ from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
 
 H = 6
+MAX_STEP = TrajectoryConfig().max_step  # 3 m/s x 0.14 s
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +34,18 @@ def _straight_table(n=2):
     return to_table(states, pairs)
 
 
+def _held_tail(table):
+    """The first layout: arrive at t = 4, then rest at the goal for the last row."""
+    held = table.assign(x=np.where(table.t == 5, table.x.where(table.t == 4).ffill(), table.x))
+    return held.assign(goal_x=held.x.where(held.t == 5).bfill().astype(np.float32))
+
+
 def test_table_has_the_contract_schema_and_h_rows_each(paper):
     table = _straight_table(3)
     assert pa.Schema.from_pandas(table, preserve_index=False).equals(TRAJECTORY_SCHEMA)
     assert table.groupby("traj_id").size().tolist() == [H, H, H]
     assert table.t.tolist()[:H] == list(range(H))
-    assert trajectory_problems(table, paper, horizon=H, goal_radius=0.5) == []
+    assert trajectory_problems(table, paper, horizon=H, max_step=MAX_STEP) == []
 
 
 @pytest.mark.parametrize(
@@ -45,15 +54,18 @@ def test_table_has_the_contract_schema_and_h_rows_each(paper):
         (lambda t: t.assign(x=np.where(t.t == 2, 0.0, t.x)), "inside a wall"),
         (lambda t: t.assign(y=np.where(t.t == 3, np.nan, t.y).astype(np.float32)), "hold NaN"),
         (lambda t: t[~((t.traj_id == 1) & (t.t == 4))], "do not have 6 rows"),
-        (lambda t: t.assign(goal_x=np.float32(-5.0)), "do not end within 0.5 m"),
+        (lambda t: t.assign(goal_x=np.float32(-5.0)), "do not end on their goal"),
+        (lambda t: t.assign(start_y=np.float32(-10.0)), "do not start on their start"),
+        (lambda t: t.assign(x=np.where(t.t == 2, -9.6, t.x).astype(np.float32)), "over 0.420 m"),
         (lambda t: t.assign(x=np.where(t.t == 1, -16.0, t.x)), "outside the arena"),
+        (_held_tail, "held (zero-motion) tail"),
         (lambda t: t.drop(columns="vy"), "column 'vy' is missing"),
         (lambda t: t.assign(t=t.t.astype(np.int64)), "column 't' is int64, expected int16"),
     ],
 )
 def test_problems_are_found_and_named(paper, breakage, message):
     broken = breakage(_straight_table())
-    problems = trajectory_problems(pd.DataFrame(broken), paper, horizon=H, goal_radius=0.5)
+    problems = trajectory_problems(pd.DataFrame(broken), paper, horizon=H, max_step=MAX_STEP)
     assert any(message in p for p in problems), problems
 
 
@@ -63,19 +75,37 @@ def policy():
     return train_maze_policy(config)
 
 
-def test_collected_rollouts_are_valid_and_held_at_the_goal(policy, paper):
+def test_span_horizon_lands_arrival_on_the_last_step_at_the_driven_speeds():
+    # Driven 0.4 m a step east from (0, 0) for 10 steps, stopping 0.3 m short of the goal.
+    driven = np.zeros((11, 5))
+    driven[:, 0] = 0.4 * np.arange(11)
+    out = span_horizon(driven, [0.0, 0.0], [4.3, 0.0], horizon=21, control_period=0.14)
+    np.testing.assert_array_equal(out[0, :2], [0.0, 0.0])
+    np.testing.assert_array_equal(out[-1, :2], [4.3, 0.0])
+    # 10 steps, then the 0.3 m gap at the last speed (0.75 of a step): 10.75 steps over 20.
+    steps = np.diff(out[:, 0])
+    np.testing.assert_allclose(steps, 4.3 / 20, atol=1e-12)
+    np.testing.assert_allclose(out[1:, 3], steps / 0.14)
+    np.testing.assert_array_equal(out[0, 3:], [0.0, 0.0])  # at rest at the start
+
+
+def test_collected_rollouts_span_the_horizon(policy, paper):
     config = TrajectoryConfig(n_trajectories=24, batch=32, corner_share=0.5, seed=1)
     table, stats = collect_trajectories(policy, config)
-    assert trajectory_problems(table, paper, horizon=176, goal_radius=0.5) == []
+    assert trajectory_problems(table, paper, horizon=176, max_step=MAX_STEP) == []
     assert table.traj_id.nunique() == 24 and stats["kept"] == 24
-    assert stats["failure_share"] == pytest.approx(1 - stats["reached"] / stats["attempted"])
+    assert stats["failure_share"] == pytest.approx(1 - stats["kept"] / stats["attempted"])
     first = table[table.t == 0]
-    np.testing.assert_allclose(first[["x", "y"]], first[["start_x", "start_y"]], atol=0.02)
-    # A trajectory that arrived early rests at its goal: the last rows repeat, velocity 0.
-    tail = table[table.t >= 170].groupby("traj_id")
-    assert (tail.x.nunique() == 1).sum() > 0
-    held = table[(table.t == 175)]
-    assert np.abs(held[["vx", "vy"]].to_numpy()).max() == 0.0
+    np.testing.assert_array_equal(first[["x", "y"]], first[["start_x", "start_y"]])
+    assert np.abs(first[["vx", "vy"]].to_numpy()).max() == 0.0  # at rest at the start
+    # Every trajectory arrives exactly at t = H-1 and moves at every step before it.
+    assert (arrival_steps(table) == 175).all()
+    xy = table.sort_values(["traj_id", "t"])[["x", "y"]].to_numpy().reshape(24, 176, 2)
+    steps = np.linalg.norm(np.diff(xy, axis=1), axis=-1)
+    assert steps.min() > 0 and steps.max() <= MAX_STEP
+    # Time-scaling only slows the policy down: it arrived by t = H-1 on its own.
+    assert (stats["rollout_arrivals"] <= 175).all() and (stats["rollout_arrivals"] > 0).all()
+    np.testing.assert_allclose(stats["mean_speeds"], stats["path_lengths"] / (175 * 0.14))
     assert len(stats["route_lengths"]) == 24
 
 

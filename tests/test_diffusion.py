@@ -12,6 +12,7 @@ from mrdiff.diffusion.model import (
     trajectory_array,
 )
 from mrdiff.diffusion.schedule import NoiseSchedule
+from mrdiff.diffusion.spline import bspline_basis, fit_control_points
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 
@@ -239,3 +240,44 @@ def test_v_prediction_trains_and_its_noise_and_target_round_trip():
     model.model.forward = lambda x_t, tt, c: target  # the ideal network
     loss = model.loss(x0, cond, torch.Generator().manual_seed(1), t=t)
     assert loss.item() < 1e-10
+
+
+def test_bspline_basis_is_a_partition_of_unity_that_reproduces_cubics():
+    basis = bspline_basis(8, 40)
+    assert basis.shape == (40, 8) and (basis >= 0).all()
+    torch.testing.assert_close(basis.sum(dim=1), torch.ones(40))
+    # Clamped: the first and last states are the first and last control points.
+    assert basis[0].tolist() == [1.0] + [0.0] * 7 and basis[-1].tolist() == [0.0] * 7 + [1.0]
+    # A cubic B-spline represents any cubic in time exactly, so the fit has no residual.
+    u = torch.linspace(0, 1, 40)
+    cubic = torch.stack([3 * u**3 - 2 * u + 1, -(u**2) + 4 * u], dim=-1)[None]
+    fitted = basis @ fit_control_points(basis, cubic)
+    torch.testing.assert_close(fitted, cubic, atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="at least 4 control points, got knots = 3"):
+        bspline_basis(3, 40)
+
+
+def test_knots_model_generates_smooth_states_with_exact_ends_and_guide_gradients():
+    config = DiffusionConfig(
+        knots=8, n_steps=16, dim=8, dim_mults=(1, 2), epochs=100, learning_rate=3e-3,
+        torch_threads=1,
+    )  # fmt: skip
+    assert config.columns == ("x", "y")  # a spline of positions
+    model, info = train_diffusion(_toy_table(16, horizon=40), config)
+    assert (model.length, model.horizon) == (8, 40)
+    assert info["epoch_loss"][-1] < info["epoch_loss"][0] / 3
+    plans = model.sample(torch.tensor([[-10.0, -9.0]]), torch.tensor([[-6.0, -9.0]]), seed=0)
+    assert plans.shape == (1, 40, 2)
+    assert plans[0, 0].tolist() == [-10.0, -9.0] and plans[0, -1].tolist() == [-6.0, -9.0]
+    # The states are the spline of the control points: a guide's gradient on a state reaches
+    # the control points through the basis (d state_t / d c_k = B[t, k] * scale).
+    x = torch.zeros(1, 8, 2, requires_grad=True)
+    model.states(x)[0, 20, 0].backward()
+    scale = (model.high - model.low)[0] / 2
+    torch.testing.assert_close(x.grad[0, :, 0], model.basis[20] * scale)
+    again = from_checkpoint(model.checkpoint())
+    assert again.length == 8 and again.config.columns == ("x", "y")
+    with pytest.raises(ValueError, match=r"knots = 8 generates positions only"):
+        DiffusionConfig(knots=8, columns=("x", "y", "vx", "vy"))
+    with pytest.raises(ValueError, match="knots must be 0 .off. or >= 4"):
+        DiffusionConfig(knots=2)

@@ -4,6 +4,11 @@ A trajectory is [horizon, state] with state = `columns` of the trajectory table 
 x, y, vx, vy). The condition c = (start, goal) positions is given to the network and
 inpainted: the start state (position, at rest) at t = 0 and the goal position at t = H-1
 are written into the sample before the first step and after every step (Algorithm 1).
+
+With `knots = K` the network denoises the K control points of a clamped cubic B-spline in
+time instead (`mrdiff.diffusion.spline`): x_t is [K, 2] (positions), its first and last
+control points are inpainted, and `states(x)` evaluates the H states the plan, the guides
+and the metrics see.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import pandas as pd
 import torch
 
 from mrdiff.diffusion.schedule import NoiseSchedule, ScheduleKind
+from mrdiff.diffusion.spline import bspline_basis, fit_control_points
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 __all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
@@ -42,8 +48,13 @@ class DiffusionConfig:
     trajectory ("sample", as Diffuser's maze2d models do) or v = sqrt(abar) eps -
     sqrt(1 - abar) tau_0 ("v", Salimans and Ho 2022: like "sample" when noisy, like
     "epsilon" when nearly clean: smoother plans, more wall contact); docs/decisions.md."""
-    columns: tuple[str, ...] = ("x", "y", "vx", "vy")
-    """Trajectory-table columns the model generates; x and y must come first."""
+    columns: tuple[str, ...] | None = None
+    """Trajectory-table columns the model generates; x and y must come first. None: x, y
+    when knots > 0 (a spline of positions), else x, y, vx, vy."""
+    knots: int = 0
+    """0: the network generates all H states. K > 0: it generates K control points of a
+    clamped cubic B-spline evaluated at the H states (positions only: columns must be
+    x, y; K must divide by 2^(levels - 1)); docs/decisions.md, issue 13."""
     dim: int = 16
     """Channels of the U-Net's first level (16: 40 epochs fit 12 min on 2 cores)."""
     dim_mults: tuple[int, ...] = (1, 2, 4)
@@ -61,6 +72,10 @@ class DiffusionConfig:
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
+        if self.columns is None:
+            default = ("x", "y") if self.knots else ("x", "y", "vx", "vy")
+            object.__setattr__(self, "columns", default)
+        object.__setattr__(self, "columns", tuple(self.columns))
         if self.prediction not in ("epsilon", "sample", "v"):
             raise ValueError(
                 f"prediction must be 'epsilon', 'sample' or 'v', got {self.prediction!r}"
@@ -74,21 +89,33 @@ class DiffusionConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.knots < 0 or 0 < self.knots < 4:
+            raise ValueError(f"knots must be 0 (off) or >= 4 (a cubic spline), got {self.knots}")
+        if self.knots and tuple(self.columns) != ("x", "y"):
+            raise ValueError(
+                f"knots = {self.knots} generates positions only: columns must be ('x', 'y'), "
+                f"got {self.columns}"
+            )
 
 
 class TrajectoryDiffusion:
-    """A trained (or training) epsilon-model with its schedule and min-max normaliser."""
+    """A trained (or training) epsilon-model with its schedule and min-max normaliser.
+
+    `horizon` is H, the states of a plan; `length` the rows the network denoises: H, or the
+    spline's K control points."""
 
     def __init__(
         self, config: DiffusionConfig, horizon: int, low: torch.Tensor, high: torch.Tensor
     ):
-        check_horizon(horizon, config.dim_mults)
+        self.length = config.knots or horizon
+        check_horizon(self.length, config.dim_mults)
+        self.basis = bspline_basis(config.knots, horizon) if config.knots else None
         self.config, self.horizon = config, horizon
         self.state_dim = len(config.columns)
         self.low, self.high = low.float(), high.float()
         self.schedule = NoiseSchedule(config.n_steps, config.schedule)
         self.model = TemporalUnet(
-            horizon=horizon,
+            horizon=self.length,
             state_dim=self.state_dim,
             cond_dim=4,
             dim=config.dim,
@@ -105,6 +132,12 @@ class TrajectoryDiffusion:
 
     def unnormalise(self, x: torch.Tensor) -> torch.Tensor:
         return (x + 1) / 2 * (self.high - self.low) + self.low
+
+    def states(self, x: torch.Tensor) -> torch.Tensor:
+        """Physical states [B, H, state] of normalised samples x [B, length, state]
+        (differentiable: the guides take their gradients through it)."""
+        physical = self.unnormalise(x)
+        return physical if self.basis is None else self.basis @ physical
 
     def condition(self, starts: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """Normalised c = (start, goal) [B, 4] from positions [B, 2] each."""
@@ -123,7 +156,7 @@ class TrajectoryDiffusion:
 
     def _free_mask(self) -> torch.Tensor:
         """1 where the model generates, 0 where inpainting fixes the value [H, state]."""
-        mask = torch.ones(self.horizon, self.state_dim)
+        mask = torch.ones(self.length, self.state_dim)
         mask[0, :2] = mask[-1, :2] = 0
         mask[0, self._velocity] = 0
         return mask
@@ -172,7 +205,7 @@ class TrajectoryDiffusion:
         """
         starts, goals = torch.as_tensor(starts).float(), torch.as_tensor(goals).float()
         generator = torch.Generator().manual_seed(seed if seed is not None else 0)
-        shape = (len(starts), self.horizon, self.state_dim)
+        shape = (len(starts), self.length, self.state_dim)
         if initial_noise is None:
             initial_noise = torch.randn(shape, generator=generator)
         elif tuple(initial_noise.shape) != shape:
@@ -186,7 +219,7 @@ class TrajectoryDiffusion:
             x = self._ddim(x, cond, ddim_steps)
         else:
             raise ValueError(f"unknown method {method!r}; accepted: 'ddpm', 'ddim'")
-        out = self.unnormalise(x)
+        out = self.states(x)
         # Inpainted values are exact in physical units, not only up to float rounding.
         out[:, 0, :2], out[:, -1, :2] = starts, goals
         out[:, 0, self._velocity] = 0.0
@@ -263,6 +296,7 @@ def from_checkpoint(stored: dict, *, horizon: int | None = None, state_dim: int 
     """Rebuild a TrajectoryDiffusion; horizon/state_dim, when given, must match the model."""
     raw = dict(stored["config"])
     raw["columns"], raw["dim_mults"] = tuple(raw["columns"]), tuple(raw["dim_mults"])
+    raw.setdefault("knots", 0)  # checkpoints from before the spline option
     config = DiffusionConfig(**raw)
     if horizon is not None and horizon != stored["horizon"]:
         raise ValueError(
@@ -305,11 +339,16 @@ def train_diffusion(
     try:
         torch.manual_seed(config.seed)
         states, pairs = trajectory_array(table, config.columns)
-        data = torch.tensor(states)  # a copy: the table's array is read-only
+        horizon = states.shape[1]
+        if config.knots:
+            check_horizon(config.knots, config.dim_mults)
+            data = fit_control_points(bspline_basis(config.knots, horizon), torch.tensor(states))
+        else:
+            data = torch.tensor(states)  # a copy: the table's array is read-only
         low = data.reshape(-1, data.shape[-1]).min(0).values
         high = data.reshape(-1, data.shape[-1]).max(0).values
         high = torch.where(high - low < 1e-6, low + 1.0, high)  # constant columns
-        model = TrajectoryDiffusion(config, data.shape[1], low, high)
+        model = TrajectoryDiffusion(config, horizon, low, high)
         ema = copy.deepcopy(model.model).requires_grad_(False)
         x0, goals = model.normalise(data), torch.tensor(pairs)
         cond = model.condition(goals[:, :2], goals[:, 2:])

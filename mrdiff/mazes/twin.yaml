@@ -1,4 +1,5 @@
-# The paper's maze: 30 m x 30 m, coordinates [-15, 15] on x and y.
+# The first `paper` maze, kept as `twin` for the ablation of issue 13.
+# 30 m x 30 m, coordinates [-15, 15] on x and y.
 #
 # An outer ring of 3.5 m corridors runs round the arena; inside it a central ring of 4 m
 # corridors runs round a solid core. The lower-left and upper-right corners are open rooms
@@ -8,7 +9,7 @@
 #
 # Format: `arena` is [xmin, ymin, xmax, ymax]; the outer boundary walls are implied by it.
 # Each wall is an axis-aligned box [xmin, ymin, xmax, ymax] inside the arena, in metres.
-name: paper
+name: twin
 arena: [-15.0, -15.0, 15.0, 15.0]
 wall_height: 0.5
 walls:

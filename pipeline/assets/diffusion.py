@@ -37,6 +37,13 @@ class DiffusionStageConfig(EdgeConfig):
     prediction: Literal["sample", "epsilon", "v"] = Field(
         "sample", description="Network target: the clean trajectory, the noise or v."
     )
+    knots: int = Field(
+        0,
+        ge=0,
+        description="0: the U-Net generates all H states (x, y, vx, vy); K >= 4: the K control "
+        "points of a cubic B-spline of positions evaluated at the H states (K must divide "
+        "by 2^(levels - 1)).",
+    )
     dim: int = Field(16, ge=1, description="U-Net channels at the first level.")
     dim_mults: list[Annotated[int, Ge(1)]] = Field(
         [1, 2, 4], min_length=1, description="Channel multipliers per level."
@@ -59,6 +66,7 @@ class DiffusionStageConfig(EdgeConfig):
             n_steps=self.n_steps,
             schedule=self.schedule,
             prediction=self.prediction,
+            knots=self.knots,
             dim=self.dim,
             dim_mults=tuple(self.dim_mults),
             epochs=self.epochs,
@@ -80,7 +88,7 @@ def held_out_quality(model, maze: Maze, n: int, seed: int) -> tuple[dict, tuple]
 
 
 @dg.asset(
-    code_version="2",
+    code_version="3",
     owners=["team:mrdiff"],
     group_name="diffusion",
     kinds={"pytorch", "mlflow"},
@@ -94,7 +102,12 @@ def diffusion_checkpoint(
     library_config = config.library(config.to_library)
     maze = config.checked_maze("maze")  # the evaluation maze, checked before training
     horizon = upstream_metadata(context, "trajectories", "horizon")
-    if horizon is not None:
+    if library_config.knots:  # the U-Net runs over the control points, not the states
+        try:
+            check_horizon(library_config.knots, library_config.dim_mults)
+        except ValueError as exc:
+            raise field_error(config.OP, "knots", library_config.knots, str(exc)) from None
+    elif horizon is not None:
         try:
             check_horizon(horizon, library_config.dim_mults)
         except ValueError as exc:
@@ -146,6 +159,9 @@ class DiffusionCheckConfig(EdgeConfig):
     max_step_factor: float = Field(
         1.5, gt=0, description="Largest step, in top speed x control period."
     )
+    max_step_ratio: float = Field(
+        3.0, gt=1, description="Largest step over its plan's median step (no jump)."
+    )
 
 
 # Not blocking: the plans fall short of the step target today (docs/decisions.md), and the
@@ -154,12 +170,14 @@ class DiffusionCheckConfig(EdgeConfig):
 def diffusion_plan_quality(
     config: DiffusionCheckConfig, diffusion_checkpoint: dict
 ) -> dg.AssetCheckResult:
-    """Held-out plans end exactly at start and goal, rarely touch walls, take car-sized steps."""
+    """Held-out plans end exactly at start and goal, rarely touch walls, take car-sized steps
+    and never jump (no step over max_step_ratio times its plan's median step)."""
     q = diffusion_checkpoint["quality"]
     exact = q["start_error_m"] < 1e-4 and q["goal_error_m"] < 1e-4
     passed = (
         exact
         and q["wall_contact_share"] <= config.max_wall_contact
         and (q["max_step_m"] <= max_plan_step(config.max_step_factor))
+        and q["max_step_ratio"] <= config.max_step_ratio
     )
     return dg.AssetCheckResult(passed=bool(passed), metadata={**q, **config.model_dump()})

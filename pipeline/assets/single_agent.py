@@ -6,7 +6,12 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from mrdiff.data import TrajectoryConfig, collect_trajectories, trajectory_problems
+from mrdiff.data import (
+    TrajectoryConfig,
+    arrival_steps,
+    collect_trajectories,
+    trajectory_problems,
+)
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.plots import plot_coverage, plot_curve, plot_histogram
@@ -54,7 +59,7 @@ class PolicyConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "mlflow"},
@@ -127,13 +132,14 @@ class TrajectoriesConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="1",
+    code_version="3",
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     deps=[single_agent_policy],
     description="Trajectories of the policy: long-format parquet, one row per trajectory "
-    "and timestep (DESIGN section 3), H rows each, ending at the goal.",
+    "and timestep (DESIGN section 3), H rows each, each time-scaled to span the horizon: "
+    "the start at t = 0, exactly the goal at t = H-1, moving throughout.",
 )
 def trajectories(
     context: dg.AssetExecutionContext, config: TrajectoriesConfig, mlflow: MlflowTracking
@@ -144,20 +150,38 @@ def trajectories(
         policy = load_upstream(context, "single_agent_policy")
         table, stats = collect_trajectories(policy, library_config, log)
         maze = load_maze(config_from_dict(policy["config"]).env.maze)
-        routes = stats.pop("route_lengths")
+        routes, speeds = stats.pop("route_lengths"), stats.pop("mean_speeds")
+        paths, arrivals = stats.pop("path_lengths"), stats.pop("rollout_arrivals")
+        stored_arrival = arrival_steps(table)
         return StageResult(
             value=table,
             metadata={
                 **stats,
                 "rows": len(table),
                 "horizon": library_config.horizon,
+                "arrival_step_min": int(stored_arrival.min()),
+                "arrival_step_max": int(stored_arrival.max()),
+                "rollout_arrival_step_median": float(np.median(arrivals)),
                 "route_length_m_median": float(np.median(routes)),
                 "route_length_m_max": float(np.max(routes)),
+                "path_length_m_median": float(np.median(paths)),
+                "mean_speed_m_s_median": float(np.median(speeds)),
+                "mean_speed_m_s_max": float(np.max(speeds)),
             },
             figures={
                 "coverage": plot_coverage(maze, table.x.to_numpy(), table.y.to_numpy()),
                 "route_lengths": plot_histogram(
                     routes, title="geodesic route length of the kept episodes", xlabel="m"
+                ),
+                "speeds": plot_histogram(
+                    speeds,
+                    title="mean speed over the horizon (every trajectory spans it)",
+                    xlabel="m/s",
+                ),
+                "arrival_steps": plot_histogram(
+                    np.r_[arrivals, stored_arrival],
+                    title=f"arrival step: the policy's (left), stored (all {stored_arrival[0]})",
+                    xlabel="step",
                 ),
             },
         )
@@ -191,12 +215,13 @@ def policy_held_out_success(
     additional_ins={"policy": dg.AssetIn("single_agent_policy")},
 )
 def trajectories_valid(trajectories, policy: dict) -> dg.AssetCheckResult:
-    """Schema, H rows each, no NaN, inside the arena, no state in a wall, last state at goal."""
+    """Schema, H rows each, no NaN, inside the arena, no state in a wall; every trajectory
+    starts on its start, ends exactly on its goal with no held tail, and drives no step over
+    the car's top speed times the control period."""
     env = config_from_dict(policy["config"]).env
     horizon = int(trajectories.t.max()) + 1
-    problems = trajectory_problems(
-        trajectories, env.maze, horizon=horizon, goal_radius=env.goal_radius
-    )
+    max_step = TrajectoryConfig().max_step
+    problems = trajectory_problems(trajectories, env.maze, horizon=horizon, max_step=max_step)
     return dg.AssetCheckResult(
         passed=not problems,
         metadata={

@@ -1,0 +1,57 @@
+"""Train one diffusion variant on the latest `trajectories` and print the plan-quality
+check's figures on its held-out pairs, without touching the pipeline's state.
+
+Every variant in docs/decisions.md (issue 13) was measured with this script. Keys are
+`DiffusionConfig` fields, values YAML (lists for tuples), e.g.
+
+  MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
+      benchmarks/diffusion_variants.py knots=32 columns=[x,y] dim=32 epochs=100
+
+Prints the training time and the quality (the maze and pairs of the paper profile's
+check: 100 pairs, seed 7777), and, last, one JSON line.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import dagster as dg
+import yaml
+
+from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.maze import load_maze
+from pipeline.assets.diffusion import DiffusionStageConfig, held_out_quality
+from pipeline.storage import load_latest
+
+
+def variant(arguments: list[str]) -> DiffusionConfig:
+    """The paper profile's DiffusionConfig with key=value overrides."""
+    fields = {**DiffusionStageConfig().to_library().__dict__, "columns": None}
+    for argument in arguments:
+        key, _, raw = argument.partition("=")
+        if key not in fields:
+            raise SystemExit(f"unknown DiffusionConfig field {key!r}; fields: {sorted(fields)}")
+        value = yaml.safe_load(raw)
+        fields[key] = tuple(value) if isinstance(value, list) else value
+    return DiffusionConfig(**fields)
+
+
+def main(arguments: list[str]) -> None:
+    config = variant(arguments)
+    table = load_latest(dg.DagsterInstance.get(), "trajectories")
+    begin = time.perf_counter()
+    model, info = train_diffusion(table, config)
+    seconds = time.perf_counter() - begin
+    stage = DiffusionStageConfig()
+    quality, _ = held_out_quality(model, load_maze(stage.maze), stage.eval_pairs, stage.eval_seed)
+    print(f"variant {' '.join(arguments) or '(paper profile)'}: trained in {seconds:.0f} s")
+    print(f"final epoch loss {info['epoch_loss'][-1]:.4f}")
+    for key, value in quality.items():
+        print(f"  {key:22s} {value:.4f}")
+    print(json.dumps({"variant": arguments, "train_seconds": seconds, **quality}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

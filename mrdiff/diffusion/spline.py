@@ -1,0 +1,58 @@
+"""A clamped uniform B-spline in time: K control points -> H states, a fixed linear map.
+
+With `DiffusionConfig.knots = K` the network denoises K control points [K, 2] instead of H
+states (issue 13, as Motion Planning Diffusion parameterises its trajectories): a plan is
+smooth by construction, so no step can jump next to an inpainted end. The spline is clamped,
+so it starts on its first control point and ends on its last one: inpainting the start and
+goal there makes the plan's first and last states exact. Gradients of anything computed on
+the states (the value guide, the wall term) reach the control points through the same map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+__all__ = ["bspline_basis", "fit_control_points"]
+
+
+def bspline_basis(n_control: int, horizon: int, degree: int = 3) -> torch.Tensor:
+    """B [H, K]: the H states at evenly spaced times are B @ control points [K, ...].
+
+    Cox-de Boor recursion on the clamped uniform knot vector (degree + 1 repeated knots at
+    either end). Each row sums to 1; row 0 is e_0 and row H-1 is e_{K-1}.
+    """
+    if n_control < degree + 1:
+        raise ValueError(
+            f"a degree-{degree} B-spline needs at least {degree + 1} control points, "
+            f"got knots = {n_control}"
+        )
+    if horizon < 2:
+        raise ValueError(f"horizon must be >= 2, got {horizon}")
+    interior = np.linspace(0.0, 1.0, n_control - degree + 1)
+    knots = np.r_[np.zeros(degree), interior, np.ones(degree)]
+    # Half-open knot spans miss u = 1: evaluate just inside it, then set that row exactly.
+    u = np.minimum(np.linspace(0.0, 1.0, horizon), 1.0 - 1e-12)
+    basis = ((knots[:-1] <= u[:, None]) & (u[:, None] < knots[1:])).astype(float)
+    for p in range(1, degree + 1):
+        nxt = np.zeros((horizon, len(knots) - p - 1))
+        for i in range(len(knots) - p - 1):
+            left = knots[i + p] - knots[i]
+            right = knots[i + p + 1] - knots[i + 1]
+            if left > 0:
+                nxt[:, i] += (u - knots[i]) / left * basis[:, i]
+            if right > 0:
+                nxt[:, i] += (knots[i + p + 1] - u) / right * basis[:, i + 1]
+        basis = nxt
+    basis[-1] = np.eye(n_control)[-1]
+    return torch.tensor(basis, dtype=torch.float32)
+
+
+def fit_control_points(basis: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+    """Least-squares control points [B, K, D] of states [B, H, D], with the first and last
+    control points fixed to the first and last states (so the fit keeps them exactly)."""
+    first, last = states[:, :1], states[:, -1:]
+    ends = basis[:, :1] * first + basis[:, -1:] * last  # [B, H, D]
+    inner = basis[:, 1:-1].double()
+    solution = torch.linalg.lstsq(inner.expand(len(states), *inner.shape), (states - ends).double())
+    return torch.cat([first, solution.solution.float(), last], dim=1)

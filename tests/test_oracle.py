@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from mrdiff.maze import Maze, load_maze
+from mrdiff.oracle import oracle_metrics, oracle_plans, route_plan, shortest_route
+from mrdiff.planning import load_scenario
+
+
+def test_route_plan_timings_on_a_hand_polyline():
+    line = np.array([[0.0, 0.0], [4.0, 0.0], [10.0, 0.0]])
+    span = route_plan(line, 11, "span")
+    np.testing.assert_allclose(span[:, 0], np.arange(11.0))  # 1 m a step, arriving at t = 10
+    rest = route_plan(line, 8, "rest", step=3.0)
+    np.testing.assert_allclose(rest[:, 0], [0, 3, 6, 9, 10, 10, 10, 10])  # then held
+    np.testing.assert_array_equal(span[:, 1], 0.0)
+    with pytest.raises(ValueError, match=r"timing must be one of \('rest', 'span'\), got 'slow'"):
+        route_plan(line, 8, "slow")
+
+
+def test_shortest_route_ends_exactly_and_keeps_clear_of_walls():
+    maze = load_maze("paper")
+    route = shortest_route(maze, [-11.0, -11.0], [11.0, 11.0])
+    np.testing.assert_array_equal(route[0], [-11.0, -11.0])
+    np.testing.assert_array_equal(route[-1], [11.0, 11.0])
+    assert maze.sdf(route).min() > 0.2  # 0.3 m on the grid, less where smoothing cuts a corner
+    # The one shortest route runs along the bottom corridor, right of the walled-up core.
+    assert (route[:, 0] > route[:, 1]).mean() > 0.5
+
+
+def test_no_route_is_a_clear_error():
+    split = Maze(name="split", arena=(0, 0, 10, 10), walls=np.array([[4.0, 0.0, 6.0, 10.0]]))
+    with pytest.raises(ValueError, match="maze 'split': no route from"):
+        shortest_route(split, [2.0, 5.0], [8.0, 5.0])
+
+
+def test_the_shipped_maze_shares_one_route_and_twin_splits_it():
+    """The design claim of issue 13: on `paper` the robots share a route, so spanning the
+    horizon makes them interfere; on `twin` the cross splits 2-2 around the core."""
+    scenario = load_scenario("paper")
+    rate = {
+        (name, timing): oracle_metrics(
+            load_maze(name), scenario.starts(), scenario.goals(), horizon=176, timing=timing
+        )["r_agent"]
+        for name in ("paper", "twin")
+        for timing in ("rest", "span")
+    }
+    assert rate["paper", "span"] >= 40.0
+    assert rate["paper", "rest"] == rate["twin", "rest"] == rate["twin", "span"] == 0.0
+    plans = oracle_plans(
+        load_maze("paper"), scenario.starts(), scenario.goals(), horizon=176, timing="span"
+    )
+    np.testing.assert_array_equal(plans[:, -1], scenario.goals())
