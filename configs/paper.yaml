@@ -77,3 +77,21 @@ ops:
   metric_table_guidance_reduces_interference:   # asset check
     config:
       min_reduction: 13.6
+  executed_plans:
+    config:
+      lookahead_min: 0.6
+      lookahead_time: 0.25
+      speed_gain: 2.0
+      search_window: 40
+      goal_radius: 0.5
+      flip_up_z: 0.5
+      nthread: 0
+      gif_stride: 2
+  executed_plans_tracking_error:   # asset check (issue 15's target)
+    config:
+      max_mean_error: 0.3
+      methods: [baseline]
+  executed_plans_goal_reach:   # asset check (issue 15's target)
+    config:
+      min_share: 0.95
+      methods: [baseline]

@@ -33,3 +33,12 @@ ops:
   metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
     config:
       min_reduction: -100.0
+  executed_plans:
+    config:
+      gif_stride: 4
+  executed_plans_tracking_error:   # asset check: two-epoch plans jump, the cars cannot follow
+    config:
+      max_mean_error: 100.0
+  executed_plans_goal_reach:   # asset check
+    config:
+      min_share: 0.0

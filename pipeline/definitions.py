@@ -8,6 +8,12 @@ import dagster as dg
 
 from pipeline.assets.coordination import mappo_critic, mappo_formation_error
 from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
+from pipeline.assets.execution import (
+    executed_goal_reach,
+    executed_plans,
+    executed_tracking_error,
+    execution_table,
+)
 from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
 from pipeline.assets.single_agent import (
     policy_held_out_success,
@@ -26,6 +32,8 @@ defs = dg.Definitions(
         mappo_critic,
         guided_plans,
         metric_table,
+        executed_plans,
+        execution_table,
     ],
     asset_checks=[
         policy_held_out_success,
@@ -33,6 +41,8 @@ defs = dg.Definitions(
         diffusion_plan_quality,
         mappo_formation_error,
         guidance_reduces_interference,
+        executed_tracking_error,
+        executed_goal_reach,
     ],
     resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
     # Every stage already uses both cores of the target machine (simulator thread pool,

@@ -1,6 +1,6 @@
 """The data contracts of DESIGN section 3 that several tests check against."""
 
-# The six asset keys, in topological order.
+# The asset keys, in topological order.
 ASSETS = [
     "single_agent_policy",
     "trajectories",
@@ -8,6 +8,8 @@ ASSETS = [
     "mappo_critic",
     "guided_plans",
     "metric_table",
+    "executed_plans",
+    "execution_table",
 ]
 # asset -> its upstream assets: the designed lineage.
 LINEAGE = {
@@ -17,4 +19,6 @@ LINEAGE = {
     "mappo_critic": set(),
     "guided_plans": {"diffusion_checkpoint", "mappo_critic"},
     "metric_table": {"guided_plans"},
+    "executed_plans": {"guided_plans"},
+    "execution_table": {"executed_plans", "metric_table"},
 }

@@ -25,12 +25,16 @@ TINY_OPS = {
     "mappo_critic_formation_error": {"config": {"max_formation_error": 100.0}},
 }
 
-# TINY_OPS plus the planning stages: the whole six-asset pipeline in ~20 s.
+# TINY_OPS plus the planning and execution stages: the whole pipeline in ~25 s.
 TINY_PIPELINE_OPS = {
     **TINY_OPS,
     "single_agent_policy_held_out_success": {"config": {"min_success": 0.0}},
     "guided_plans": {"config": {"repeats": 2}},
     "metric_table_guidance_reduces_interference": {"config": {"min_reduction": -100.0}},
+    # Untrained plans jump and cross walls: the cars cannot follow them.
+    "executed_plans": {"config": {"gif_stride": 25}},
+    "executed_plans_tracking_error": {"config": {"max_mean_error": 1000.0}},
+    "executed_plans_goal_reach": {"config": {"min_share": 0.0}},
 }
 
 

@@ -1,0 +1,295 @@
+"""Executing the plans: every robot's plan driven by its car in MuJoCo, and the execution
+metrics beside the planning ones (issue 15)."""
+
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import ClassVar
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+from pydantic import Field
+
+from mrdiff.execution import (
+    ExecutionConfig,
+    check_plan_table,
+    execute_plans,
+    execution_metrics,
+    execution_summary,
+)
+from mrdiff.execution_plots import execution_gif, plot_planned_executed
+from mrdiff.maze import load_maze
+from mrdiff.sim.car import SimConfig
+from mrdiff.sim.follow import FollowerConfig
+from pipeline.assets.planning import guided_plans, metric_table
+from pipeline.edge import EdgeConfig
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import load_upstream
+from pipeline.tracking import MlflowTracking
+
+GROUP = "execution"
+
+
+class ExecutedPlansConfig(EdgeConfig):
+    """executed_plans: the pure-pursuit follower's gains and what counts as arrived."""
+
+    OP: ClassVar[str] = "executed_plans"
+
+    lookahead_min: float = Field(0.6, gt=0, description="Shortest look-ahead distance (m).")
+    lookahead_time: float = Field(
+        0.25, ge=0, description="Look-ahead grows by the plan's speed times this (s)."
+    )
+    speed_gain: float = Field(
+        2.0, ge=0, description="Wheel speed added per metre behind the plan's timing (1/s)."
+    )
+    search_window: int = Field(
+        40, ge=2, description="Plan states searched ahead for the look-ahead point."
+    )
+    goal_radius: float = Field(
+        0.5,
+        gt=0,
+        description="A robot within this of its goal (m) at the last timestep has reached it.",
+    )
+    flip_up_z: float = Field(
+        0.5, ge=-1, le=1, description="A car whose up axis' world z falls below this is flipped."
+    )
+    nthread: int = Field(0, ge=0, description="Threads of the batched simulator (0: every CPU).")
+    gif_stride: int = Field(2, ge=1, description="One GIF frame every this many plan states.")
+
+    def to_library(self) -> ExecutionConfig:
+        return ExecutionConfig(
+            follower=FollowerConfig(
+                lookahead_min=self.lookahead_min,
+                lookahead_time=self.lookahead_time,
+                speed_gain=self.speed_gain,
+                window=self.search_window,
+            ),
+            sim=SimConfig(nthread=self.nthread),
+            goal_radius=self.goal_radius,
+            flip_up_z=self.flip_up_z,
+        )
+
+
+def _joint(executed: pd.DataFrame, scenario: str, method: str, repeat: int):
+    """planned, executed [N, H, 2], yaw [N, H], any contact [N, H] of one joint run."""
+    rows = executed[
+        (executed.scenario == scenario) & (executed.method == method) & (executed.repeat == repeat)
+    ].sort_values(["agent", "t"])
+    n, horizon = rows.agent.nunique(), rows.t.nunique()
+    planned = rows[["plan_x", "plan_y"]].to_numpy(float).reshape(n, horizon, 2)
+    positions = rows[["x", "y"]].to_numpy(float).reshape(n, horizon, 2)
+    yaw = rows.yaw.to_numpy(float).reshape(n, horizon)
+    contact = (rows.car_contact | rows.wall_contact).to_numpy().reshape(n, horizon)
+    return planned, positions, yaw, contact
+
+
+def _method_means(metrics: pd.DataFrame) -> dict[str, float]:
+    columns = ["tracking_error_mean_m", "goal_reach_pct", "car_contact_pct", "wall_contact_pct"]
+    means = metrics.groupby(["scenario", "method"])[columns].mean()
+    return {f"{s}.{m}.{c}": float(v) for (s, m), row in means.iterrows() for c, v in row.items()}
+
+
+def _path_figures(executed: pd.DataFrame, metrics: pd.DataFrame) -> dict:
+    """Per scenario, planned against executed paths of its first repeat, a panel a method."""
+    figures = {}
+    for scenario in metrics.scenario.unique():
+        rows = metrics[metrics.scenario == scenario]
+        maze = load_maze(executed[executed.scenario == scenario].maze.iloc[0])
+        repeat = int(rows.repeat.min())
+        panels = {}
+        for method in rows.method.unique():
+            planned, positions, _, contact = _joint(executed, scenario, method, repeat)
+            panels[method] = (planned, positions, contact)
+        figures[f"executed_{scenario}"] = plot_planned_executed(
+            maze, panels, title=f"scenario {scenario!r}, repeat {repeat}: planned vs executed"
+        )
+    return figures
+
+
+@dg.asset(
+    code_version="1",
+    owners=["team:mrdiff"],
+    group_name=GROUP,
+    kinds={"mujoco", "parquet", "mlflow"},
+    deps=[guided_plans],
+    description="Every plan of guided_plans driven by its car (pure pursuit + a speed loop on "
+    "the plan's timing), all cars of a joint plan in one MuJoCo world with its maze: executed "
+    "poses, tracking error, car-car and car-wall contacts per timestep.",
+)
+def executed_plans(
+    context: dg.AssetExecutionContext, config: ExecutedPlansConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    library_config = config.library(config.to_library)
+    gifs: dict[str, bytes] = {}
+
+    def compute(log):
+        plans = load_upstream(context, "guided_plans")
+        check_plan_table(plans)  # a clear error before any world is built
+        begin = time.perf_counter()
+        executed = execute_plans(plans, library_config)
+        seconds = time.perf_counter() - begin
+        metrics = execution_metrics(executed)
+        means = _method_means(metrics)
+        log(0, {"execution_seconds": seconds, **means})
+        context.log.info(f"executed {len(metrics)} joint plans in {seconds:.1f} s")
+        figures = _path_figures(executed, metrics)
+        # The GIF shows the first joint run: the first scenario's first method and repeat.
+        scenario, method, repeat = metrics.iloc[0][["scenario", "method", "repeat"]]
+        name = f"execution_{scenario}_{method}_r{int(repeat)}.gif"
+        planned, positions, yaw, contact = _joint(executed, scenario, method, int(repeat))
+        gifs[name] = execution_gif(
+            load_maze(executed[executed.scenario == scenario].maze.iloc[0]),
+            planned,
+            positions,
+            yaw,
+            contact,
+            dt=library_config.sim.control_period,
+            stride=config.gif_stride,
+            title=f"{scenario} {method} r{int(repeat)}",
+        )
+        metadata = {
+            "rows": len(executed),
+            "joint_runs": len(metrics),
+            "execution_seconds": seconds,
+            "gif_artifact": f"figures/{name}",
+            **means,
+        }
+        return StageResult(value=executed, metadata=metadata, figures=figures)
+
+    output = materialize(context, mlflow, config=config.model_dump(), compute=compute)
+    return _with_gif_link(output, mlflow, gifs)
+
+
+def _with_gif_link(output: dg.Output, mlflow: MlflowTracking, gifs: dict[str, bytes]):
+    """Log the GIF of a computed run to its MLflow run's figures/ (materialize logs PNGs
+    only) and link it, computed or replayed, from the Dagster metadata."""
+    artifact = output.metadata.get("gif_artifact")
+    source = output.metadata.get("mlflow_source_run_id")
+    if artifact is None or source is None:
+        return output
+    client, _ = mlflow.connect()
+    for name, data in gifs.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / name
+            path.write_bytes(data)
+            client.log_artifact(source.value, str(path), "figures")
+    uri = f"{client.get_run(source.value).info.artifact_uri}/{artifact.value}"
+    link = (
+        dg.MetadataValue.path(uri.removeprefix("file://"))
+        if uri.startswith(("file://", "/"))
+        else dg.MetadataValue.url(uri)
+    )
+    metadata = {**output.metadata, "gif": link}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", dg.BetaWarning)
+        return dg.Output(output.value, data_version=output.data_version, metadata=metadata)
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    """Planned and executed side by side per scenario and method (mean +- std over repeats),
+    with the paired difference to the baseline in car-contact share (95 % t interval)."""
+    lines = [
+        "| scenario | method | R_agent % planned | executed | R_obs % planned | executed | "
+        "car-car contact % | vs baseline | car-wall contact % | at goal % | tracking m mean | "
+        "max | flipped |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary.itertuples():
+        lines.append(
+            f"| {r.scenario} | {r.method} | {r.r_agent_planned_mean:.1f} +- "
+            f"{r.r_agent_planned_std:.1f} | {r.r_agent_mean:.1f} +- {r.r_agent_std:.1f} "
+            f"| {r.r_obs_planned_mean:.1f} | {r.r_obs_mean:.1f} "
+            f"| {r.car_contact_pct_mean:.1f} +- {r.car_contact_pct_std:.1f} "
+            f"| {r.car_contact_pct_delta:+.1f} +- {r.car_contact_pct_delta_ci95:.1f} "
+            f"| {r.wall_contact_pct_mean:.1f} | {r.goal_reach_pct_mean:.0f} "
+            f"| {r.tracking_error_mean_m_mean:.2f} | {r.tracking_error_max_m_mean:.2f} "
+            f"| {r.flipped_cars_mean:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+@dg.asset(
+    code_version="1",
+    owners=["team:mrdiff"],
+    group_name=GROUP,
+    kinds={"parquet", "mlflow"},
+    deps=[executed_plans, metric_table],
+    description="Execution metrics per scenario, method and repeat (executed R_agent and R_obs, "
+    "contact shares, goal reach, tracking error, flips) beside the planned R_agent and R_obs; "
+    "the summary compares planned and executed per method.",
+)
+def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> dg.Output:
+    def compute(log):
+        executed = execution_metrics(load_upstream(context, "executed_plans"))
+        planned = load_upstream(context, "metric_table")[
+            ["scenario", "method", "repeat", "r_agent", "r_obs"]
+        ].rename(columns={"r_agent": "r_agent_planned", "r_obs": "r_obs_planned"})
+        planned["repeat"] = planned["repeat"].astype(int)
+        table = executed.merge(planned, on=["scenario", "method", "repeat"], how="left")
+        summary = execution_summary(table)
+        flat = {}
+        for row in summary.itertuples():
+            for name in ("r_agent", "car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
+                flat[f"{row.scenario}.{row.method}.{name}_mean"] = getattr(row, f"{name}_mean")
+            flat[f"{row.scenario}.{row.method}.car_contact_pct_delta"] = row.car_contact_pct_delta
+        log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
+        return StageResult(
+            value=table,
+            metadata={k: v for k, v in flat.items() if np.isfinite(v)},
+            tables={"summary": summary_markdown(summary)},
+        )
+
+    return materialize(context, mlflow, config={}, compute=compute)
+
+
+class TrackingCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "executed_plans_tracking_error"
+
+    max_mean_error: float = Field(
+        0.3, ge=0, description="Largest mean tracking error (m) of a checked method's runs."
+    )
+    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+
+
+@dg.asset_check(asset=executed_plans, name="tracking_error")
+def executed_tracking_error(config: TrackingCheckConfig, executed_plans) -> dg.AssetCheckResult:
+    """The checked methods' cars stay on average within max_mean_error of their plans."""
+    errors = executed_plans.groupby("method").tracking_error_m.mean().to_dict()
+    checked = {m: float(e) for m, e in errors.items() if m in config.methods}
+    return dg.AssetCheckResult(
+        passed=bool(checked) and all(e <= config.max_mean_error for e in checked.values()),
+        metadata={
+            "mean_tracking_error_m": {m: float(e) for m, e in errors.items()},
+            "max_mean_error": config.max_mean_error,
+            "methods": config.methods,
+        },
+    )
+
+
+class GoalReachCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "executed_plans_goal_reach"
+
+    min_share: float = Field(
+        0.95, ge=0, le=1, description="Least share of a checked method's robots at their goal."
+    )
+    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+
+
+@dg.asset_check(asset=executed_plans, name="goal_reach")
+def executed_goal_reach(config: GoalReachCheckConfig, executed_plans) -> dg.AssetCheckResult:
+    """At the last timestep, at least min_share of each checked method's robots are within
+    executed_plans' goal_radius of their goal."""
+    keys = ["scenario", "method", "repeat", "agent"]
+    last = executed_plans.sort_values("t").groupby(keys).tail(1)
+    shares = last.groupby("method").at_goal.mean().to_dict()
+    checked = {m: float(s) for m, s in shares.items() if m in config.methods}
+    return dg.AssetCheckResult(
+        passed=bool(checked) and all(s >= config.min_share for s in checked.values()),
+        metadata={
+            "goal_share": {m: float(s) for m, s in shares.items()},
+            "min_share": config.min_share,
+            "methods": config.methods,
+        },
+    )
