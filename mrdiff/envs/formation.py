@@ -72,9 +72,10 @@ class FormationConfig:
     goal_radius: float = 0.5
     """Success when every robot is this close to its own goal (m)."""
     max_steps: int = 200
-    """Step limit."""
+    """Episode step limit (one step is the control period, 0.14 s)."""
     proximity_radius: float = 2 * ROBOT_RADIUS
-    """Pairs closer than this are penalised: the paper's rho_agent = 0.508 m."""
+    """Pairs of robots closer than this (m) are penalised every step; the default is the
+    paper's rho_agent = 0.508 m."""
     formation_weight: float = 0.05
     """Penalty per metre of mean formation error."""
     progress_weight: float = 1.0

@@ -22,12 +22,19 @@ __all__ = [
 ]
 
 
+def _paper_ppo() -> PPOConfig:
+    # 400k env steps: 100 % held-out success in under 2 min on 2 cores (README).
+    return PPOConfig(total_steps=400_000)
+
+
 @dataclass(frozen=True)
 class MazePolicyConfig:
-    """The single_agent_policy stage: task, PPO and evaluation."""
+    """The single_agent_policy stage: task, PPO and evaluation; defaults are the paper
+    profile."""
 
     env: MazeNavConfig = field(default_factory=MazeNavConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
+    ppo: PPOConfig = field(default_factory=_paper_ppo)
+    """PPO hyperparameters; total_steps counts env steps (copies x steps)."""
     num_envs: int = 64
     """Env copies stepped together during training."""
     eval_pairs: int = 200

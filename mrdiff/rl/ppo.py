@@ -32,11 +32,13 @@ class PPOConfig:
     num_steps: int = 64
     """Steps per row between updates."""
     learning_rate: float = 1e-3
+    """Adam learning rate (annealed linearly to 0 when anneal_lr)."""
     anneal_lr: bool = True
     """Decay the learning rate linearly to 0 over training."""
     gamma: float = 0.99
     gae_lambda: float = 0.95
     update_epochs: int = 4
+    """PPO epochs over each batch."""
     num_minibatches: int = 4
     clip_coef: float = 0.2
     """PPO's epsilon: the ratio is clipped to [1 - eps, 1 + eps]."""
@@ -50,6 +52,7 @@ class PPOConfig:
     init_log_std: float = -0.5
     """Initial log standard deviation of the Gaussian policy."""
     seed: int = 0
+    """Seed of the networks and the training episodes."""
     torch_threads: int = 1
     """Threads for torch; the simulator's thread pool uses the cores meanwhile."""
 

@@ -10,6 +10,7 @@ from pydantic import Field
 from mrdiff.critic import critic_from_state, overlap_preference, separation_rates, value_field
 from mrdiff.plots import plot_robot_curves, plot_value_field
 from mrdiff.rl.mappo import MappoConfig, train_mappo
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.tracking import MlflowTracking
@@ -22,33 +23,39 @@ class MappoCriticConfig(EdgeConfig):
 
     OP: ClassVar[str] = "mappo_critic"
 
-    total_steps: int = Field(
-        2_000_000, ge=1, description="PPO rows in all (copies x robots x steps)."
+    # Defaults and descriptions are MappoConfig's (pipeline/defaults.py).
+    total_steps: int = library_field(MappoConfig, "ppo.total_steps", ge=1)
+    num_envs: int = library_field(MappoConfig, "num_envs", ge=1)
+    num_steps: int = library_field(MappoConfig, "ppo.num_steps", ge=1)
+    update_epochs: int = library_field(MappoConfig, "ppo.update_epochs", ge=1)
+    learning_rate: float = library_field(MappoConfig, "ppo.learning_rate", gt=0)
+    hidden: int = library_field(MappoConfig, "ppo.hidden", ge=1)
+    target_distance_min: float = library_field(
+        MappoConfig,
+        "env.target_distance.0",
+        ge=0,
+        description="Shortest start-to-target distance (m).",
     )
-    num_envs: int = Field(64, ge=1, description="Env copies stepped together (4 robot rows each).")
-    num_steps: int = Field(64, ge=1, description="Steps per copy between PPO updates.")
-    update_epochs: int = Field(4, ge=1, description="PPO epochs over each batch.")
-    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate (annealed to 0).")
-    hidden: int = Field(128, ge=1, description="Hidden width of actor and critic.")
-    target_distance_min: float = Field(
-        2.0, ge=0, description="Shortest start-to-target distance (m)."
+    target_distance_max: float = library_field(
+        MappoConfig,
+        "env.target_distance.1",
+        ge=0,
+        description="Longest start-to-target distance (m); the maze scenario needs ~31.",
     )
-    target_distance_max: float = Field(
-        35.0, ge=0, description="Longest start-to-target distance (m); the maze scenario needs ~31."
+    spawn_spread_min: float = library_field(
+        MappoConfig,
+        "env.spawn_spread.0",
+        ge=0,
+        description="Smallest start spread (x formation offsets): 0 is a crowd.",
     )
-    spawn_spread_min: float = Field(
-        0.0, ge=0, description="Smallest start spread (x formation offsets): 0 is a crowd."
+    spawn_spread_max: float = library_field(
+        MappoConfig, "env.spawn_spread.1", ge=0, description="Largest start spread (x offsets)."
     )
-    spawn_spread_max: float = Field(1.5, ge=0, description="Largest start spread (x offsets).")
-    proximity_radius: float = Field(
-        0.75, ge=0, description="Pairs of robots closer than this (m) are penalised every step."
-    )
-    max_steps: int = Field(200, ge=1, description="Episode step limit (0.14 s a step).")
-    seed: int = Field(0, ge=0, description="Seed of the networks and the training episodes.")
-    eval_episodes: int = Field(
-        128, ge=1, description="Evaluation episodes (deterministic actions)."
-    )
-    eval_seed: int = Field(20_250, ge=0, description="Seed of the evaluation episodes.")
+    proximity_radius: float = library_field(MappoConfig, "env.proximity_radius", ge=0)
+    max_steps: int = library_field(MappoConfig, "env.max_steps", ge=1)
+    seed: int = library_field(MappoConfig, "ppo.seed", ge=0)
+    eval_episodes: int = library_field(MappoConfig, "eval_episodes", ge=1)
+    eval_seed: int = library_field(MappoConfig, "eval_seed", ge=0)
 
     def to_library(self) -> MappoConfig:
         # Fields not exposed here (reward weights, PPO's other knobs) keep MappoConfig's.

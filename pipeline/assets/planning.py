@@ -27,6 +27,7 @@ from mrdiff.planning import (
 from mrdiff.plots import plot_joint_plans, plot_rates
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -45,22 +46,25 @@ class GuidedPlansConfig(EdgeConfig):
         min_length=1,
         description="Shipped scenario names or paths of scenario YAML files.",
     )
-    methods: list[str] = Field(
-        list(METHODS), min_length=1, description=f"Planners to run, of {METHODS}."
+    # Defaults and descriptions are PlanningConfig's (pipeline/defaults.py).
+    methods: list[str] = library_field(
+        PlanningConfig, "methods", min_length=1, description=f"Planners to run, of {METHODS}."
     )
-    repeats: int = Field(10, ge=1, description="Joint plans per scenario and method.")
-    guidance_scale: float = Field(10.0, ge=0, description="lambda, the weight of grad V.")
-    guidance_window: float = Field(
-        1.0, ge=0, le=1, description="Share of reverse steps guided (the least noisy ones); 1: all."
+    repeats: int = library_field(PlanningConfig, "repeats", ge=1)
+    guidance_scale: float = library_field(PlanningConfig, "guidance.scale", ge=0)
+    guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
+    max_gradient: float = library_field(
+        PlanningConfig,
+        "guidance.max_gradient",
+        encode=lambda clip: clip or 0.0,
+        ge=0,
+        description="Clip each state's guide term to this norm (normalised); 0: off.",
     )
-    max_gradient: float = Field(
-        0.0, ge=0, description="Clip each state's guide term to this norm (normalised); 0: off."
+    clearance_scale: float = library_field(PlanningConfig, "clearance_scale", ge=0)
+    clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
+    seed: int = library_field(
+        PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
     )
-    clearance_scale: float = Field(
-        1.0, ge=0, description="Wall-clearance weight of guided_clearance."
-    )
-    clearance_margin: float = Field(0.5, gt=0, description="Clearance (m) below which walls push.")
-    seed: int = Field(0, ge=0, description="Seed of the shared initial and step noise.")
 
     @pydantic.field_validator("methods")
     @classmethod
@@ -87,7 +91,7 @@ class GuidedPlansConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},

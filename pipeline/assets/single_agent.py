@@ -17,6 +17,7 @@ from mrdiff.maze import load_maze
 from mrdiff.plots import plot_coverage, plot_curve, plot_histogram
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, maze_file_digest
 from pipeline.stage import StageResult, config_dict, materialize
 from pipeline.storage import load_upstream
@@ -30,17 +31,16 @@ class PolicyConfig(EdgeConfig):
 
     OP: ClassVar[str] = "single_agent_policy"
 
-    maze: str = Field("paper", description="Shipped maze name or path of a maze YAML file.")
-    total_steps: int = Field(400_000, ge=1, description="PPO env steps in all.")
-    num_envs: int = Field(64, ge=1, description="Env copies stepped together.")
-    num_steps: int = Field(64, ge=1, description="Steps per copy between PPO updates.")
-    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate (annealed to 0).")
-    hidden: int = Field(128, ge=1, description="Hidden width of actor and critic.")
-    seed: int = Field(0, ge=0, description="Seed of the networks and the training episodes.")
-    eval_pairs: int = Field(
-        200, ge=1, description="Held-out start/goal pairs for the success rate."
-    )
-    eval_seed: int = Field(20_240, ge=0, description="Seed of the held-out pairs.")
+    # Defaults and descriptions are MazePolicyConfig's (pipeline/defaults.py).
+    maze: str = library_field(MazePolicyConfig, "env.maze")
+    total_steps: int = library_field(MazePolicyConfig, "ppo.total_steps", ge=1)
+    num_envs: int = library_field(MazePolicyConfig, "num_envs", ge=1)
+    num_steps: int = library_field(MazePolicyConfig, "ppo.num_steps", ge=1)
+    learning_rate: float = library_field(MazePolicyConfig, "ppo.learning_rate", gt=0)
+    hidden: int = library_field(MazePolicyConfig, "ppo.hidden", ge=1)
+    seed: int = library_field(MazePolicyConfig, "ppo.seed", ge=0)
+    eval_pairs: int = library_field(MazePolicyConfig, "eval_pairs", ge=1)
+    eval_seed: int = library_field(MazePolicyConfig, "eval_seed", ge=0)
 
     def to_library(self) -> MazePolicyConfig:
         return MazePolicyConfig(
