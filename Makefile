@@ -58,12 +58,14 @@ sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.sweeps
 
-# Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state.
+# Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state;
+# once both answer, pipeline.ui prints the asset graph's and the runs table's direct URLs.
 ui: install
 	mkdir -p $(DAGSTER_HOME) $(MRDIFF_HOME)/mlartifacts && touch $(DAGSTER_HOME)/dagster.yaml
 	trap 'kill 0' EXIT; \
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 --backend-store-uri "$(MLFLOW_URI)" \
 		--default-artifact-root "file://$(MRDIFF_HOME)/mlartifacts" & \
+	$(PY) -m pipeline.ui --wait 180 & \
 	$(VENV)/bin/dagster dev -w workspace.yaml -h 127.0.0.1 -p 3000
 
 bench: install
@@ -74,3 +76,4 @@ bench: install
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
 	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans
+	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans

@@ -8,6 +8,8 @@ API behind the UI's "Materialize" button; the browser tests then look at what it
 import os
 import re
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from ui_servers import (
     TERMINAL_RUN_STATUSES,
     GraphQL,
     artifacts_dir,
+    server_env,
     start_dagster_webserver,
     start_mlflow_server,
 )
@@ -135,6 +138,23 @@ def launched_run(dagster_ui, mlflow_server) -> dict:
         time.sleep(1)
     errors = [] if status == "SUCCESS" else _run_errors(gql, run_id)
     return {"run_id": run_id, "status": status, "selection": selection, "errors": errors}
+
+
+@pytest.fixture(scope="module")
+def printed_pages(ui_home, dagster_ui, mlflow_ui) -> dict[str, str]:
+    """What `make ui` prints once both servers answer: {page: URL}."""
+    server, _ = dagster_ui
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline.ui", "--wait", "60"]
+        + ["--dagster-url", server.url, "--mlflow-url", mlflow_ui.url],
+        env=server_env(ui_home),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+    pages = dict(line.split("  ", 1) for line in out.strip().splitlines())
+    return {name.strip(): url.strip() for name, url in pages.items()}
 
 
 @pytest.fixture(scope="module")
@@ -254,26 +274,54 @@ def test_dagster_asset_graph_shows_the_six_materialised_assets(browser, dagster_
         page.context.close()
 
 
-def test_mlflow_experiment_page_lists_one_run_per_asset(browser, mlflow_ui, launched_run):
-    assert launched_run["status"] == "SUCCESS", "the shared run failed; see the GraphQL test"
+def test_make_ui_prints_the_asset_graph_and_the_runs_table(printed_pages, dagster_ui, mlflow_ui):
     import requests
-    from playwright.sync_api import expect
 
     experiment = requests.get(
         mlflow_ui.url + "/api/2.0/mlflow/experiments/get-by-name",
         params={"experiment_name": "mrdiff"},
         timeout=30,
     ).json()["experiment"]
-    page = _new_page(browser, 1600, 1000)
+    runs_table = f"{mlflow_ui.url}/#/experiments/{experiment['experiment_id']}/runs"
+    assert printed_pages == {
+        "Dagster asset graph": dagster_ui[0].url + "/asset-groups",
+        "MLflow runs of 'mrdiff'": runs_table,
+    }
+    tags = {t["key"]: t["value"] for t in experiment["tags"]}
+    assert tags["mlflow.experimentKind"] == "custom_model_development"
+
+
+def test_mlflow_experiment_page_lists_one_run_per_asset(
+    browser, printed_pages, mlflow_ui, launched_run
+):
+    assert launched_run["status"] == "SUCCESS", "the shared run failed; see the GraphQL test"
+    from playwright.sync_api import expect
+
+    selection = launched_run["selection"]
+    page = _new_page(browser, 2000, 1000)
     try:
-        # MLflow 3 opens an experiment on its GenAI overview unless told otherwise.
-        page.goto(
-            f"{mlflow_ui.url}/#/experiments/{experiment['experiment_id']}/runs"
-            "?workflowType=machine_learning"
-        )
-        for key in ASSETS:  # every materialisation opened one MLflow run named after it
+        # The printed URL as it is: the experiment's kind tag opens the training runs table
+        # (without it MLflow 3 shows its GenAI overview).
+        page.goto(printed_pages["MLflow runs of 'mrdiff'"])
+        for key in selection:  # every materialisation opened one MLflow run named after it
             expect(page.get_by_role("link", name=key, exact=True)).to_be_visible()
-        expect(page.get_by_text(f"{len(ASSETS)} matching runs")).to_be_visible()
+        expect(page.get_by_text(f"{len(selection)} matching runs")).to_be_visible()
+        # The Dataset column names each run's inputs, "name (digest)", e.g. trajectories on
+        # the diffusion run: the first input, then "+1" for each further one.
+        expect(page.get_by_role("columnheader", name="Dataset").first).to_be_visible()
+        for key in selection:
+            # The grid pins the run name in a row of its own; its other cells share the index.
+            named = page.get_by_role("row").filter(
+                has=page.get_by_role("link", name=key, exact=True)
+            )
+            index = named.first.get_attribute("aria-rowindex")
+            row = page.locator(f'[role="row"][aria-rowindex="{index}"]')
+            upstream = sorted(LINEAGE[key])
+            if not upstream:
+                continue
+            expect(row.get_by_text(re.compile(rf"^{upstream[0]} \([0-9a-f]{{8}}"))).to_be_visible()
+            if len(upstream) > 1:
+                expect(row.get_by_text(f"+{len(upstream) - 1}", exact=True)).to_be_visible()
     finally:
         page.screenshot(path=artifacts_dir() / "mlflow-experiment-runs.png", full_page=True)
         page.context.close()
