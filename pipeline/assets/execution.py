@@ -24,6 +24,7 @@ from mrdiff.maze import load_maze
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig
 from pipeline.assets.planning import guided_plans, metric_table
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -37,25 +38,14 @@ class ExecutedPlansConfig(EdgeConfig):
 
     OP: ClassVar[str] = "executed_plans"
 
-    lookahead_min: float = Field(0.6, gt=0, description="Shortest look-ahead distance (m).")
-    lookahead_time: float = Field(
-        0.25, ge=0, description="Look-ahead grows by the plan's speed times this (s)."
-    )
-    speed_gain: float = Field(
-        2.0, ge=0, description="Wheel speed added per metre behind the plan's timing (1/s)."
-    )
-    search_window: int = Field(
-        40, ge=2, description="Plan states searched ahead for the look-ahead point."
-    )
-    goal_radius: float = Field(
-        0.5,
-        gt=0,
-        description="A robot within this of its goal (m) at the last timestep has reached it.",
-    )
-    flip_up_z: float = Field(
-        0.5, ge=-1, le=1, description="A car whose up axis' world z falls below this is flipped."
-    )
-    nthread: int = Field(0, ge=0, description="Threads of the batched simulator (0: every CPU).")
+    # Defaults and descriptions are ExecutionConfig's (pipeline/defaults.py).
+    lookahead_min: float = library_field(ExecutionConfig, "follower.lookahead_min", gt=0)
+    lookahead_time: float = library_field(ExecutionConfig, "follower.lookahead_time", ge=0)
+    speed_gain: float = library_field(ExecutionConfig, "follower.speed_gain", ge=0)
+    search_window: int = library_field(ExecutionConfig, "follower.window", ge=2)
+    goal_radius: float = library_field(ExecutionConfig, "goal_radius", gt=0)
+    flip_up_z: float = library_field(ExecutionConfig, "flip_up_z", ge=-1, le=1)
+    nthread: int = library_field(ExecutionConfig, "sim.nthread", ge=0)
     gif_stride: int = Field(2, ge=1, description="One GIF frame every this many plan states.")
 
     def to_library(self) -> ExecutionConfig:
