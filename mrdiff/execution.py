@@ -183,8 +183,13 @@ def _execute_batch(maze: Maze, maze_name: str, n_cars: int, horizon: int, runs, 
         contacts[k + 1] = sim.step_contacts(actions.reshape(worlds, n_cars, 2))
         states[k + 1], up[k + 1] = sim.states(), sim.up_z()
     errors = sim.errors()
-    if errors:
-        raise RuntimeError(f"MuJoCo failed while executing plans in maze {maze_name!r}: {errors}")
+    # rollout stops a world whose warning counters rise: its later states would be frozen.
+    warned = np.flatnonzero(np.asarray(sim.batch.warning)[..., 1].sum(axis=1) > 0)
+    if errors or len(warned):
+        raise RuntimeError(
+            f"MuJoCo failed while executing plans in maze {maze_name!r}: errors {errors}, "
+            f"warnings in the worlds of joint plans {[runs[i][0] for i in warned]}"
+        )
     flipped = np.maximum.accumulate(up < config.flip_up_z, axis=0)
     # [H, W, N, ...] -> rows ordered (world, agent, t)
     order = (1, 2, 0)
