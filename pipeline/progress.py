@@ -84,6 +84,11 @@ def _duration(seconds: float) -> str:
     return f"{hours} h {minutes:02d} min"
 
 
+def _amount(value: float) -> str:
+    """A count done: whole, or one decimal where extrapolated (1.4 epochs)."""
+    return _figure(value) if value == int(value) else f"{value:.1f}"
+
+
 def _figure(value: float) -> str:
     return f"{value:,.0f}" if abs(value) >= 1000 and value == int(value) else f"{value:.4g}"
 
@@ -111,7 +116,7 @@ class Progress:
         self.total = measure.total_of(params) if measure else None
         self._say, self._record, self._clock = say, record, clock
         self.every_s = EVERY_S if every_s is None else every_s  # read now: tests lower it
-        self.start = self._last_report = clock()
+        self.start = self._last_report = self._last_call = clock()
         self._reported = False
         self._step = 0
         self._figures: dict[str, float] = {}
@@ -123,7 +128,7 @@ class Progress:
         """The ``log(step, metrics)`` callback the library gets."""
         self._record(step, metrics)
         with self._lock:
-            self._step = int(step)
+            self._step, self._last_call = int(step), self._clock()
             self._figures.update({k: float(v) for k, v in metrics.items()})
             done_metric = self.measure.done if self.measure else "step"
             if done_metric != "step" and done_metric in metrics:
@@ -152,15 +157,23 @@ class Progress:
         done = self.done()
         figures = {"progress/elapsed_s": elapsed}
         if self.total and done is not None:
-            share = min(1.0, done / self.total)
+            done = min(done, self.total)  # the last batch of trajectories overshoots
+            share = done / self.total
             figures["progress/share"] = share
             eta = elapsed * (1 - share) / share if share > 0 else None
             if eta is not None:
                 figures["progress/eta_s"] = eta
-            head = (
-                f"{share:.0%} ({_figure(done)} of {_figure(self.total)} {self.measure.unit}), "
-                f"{_duration(elapsed)} elapsed, ETA {_duration(eta) if eta is not None else '?'}"
-            )
+            if share >= 1:  # what is left (evaluation, figures, the store) is not measured
+                head = (
+                    f"100% ({_figure(self.total)} {self.measure.unit}), "
+                    f"{_duration(elapsed)} elapsed, finishing"
+                )
+            else:
+                head = (
+                    f"{share:.0%} ({_amount(done)} of {_figure(self.total)} {self.measure.unit}),"
+                    f" {_duration(elapsed)} elapsed,"
+                    f" ETA {_duration(eta) if eta is not None else '?'}"
+                )
         elif self.total:
             unit = f"{_figure(self.total)} {self.measure.unit}"
             head = f"0% (0 of {unit}), {_duration(elapsed)} elapsed, ETA ?"
@@ -168,6 +181,9 @@ class Progress:
             head = f"step {self._step:,}, {_duration(elapsed)} elapsed"
         names = self.measure.key if self.measure and self.measure.key else list(self._figures)[:4]
         shown = " ".join(f"{n}={_figure(self._figures[n])}" for n in names if n in self._figures)
+        quiet = self._clock() - self._last_call
+        if quiet >= self.every_s:  # a heartbeat: the figures are not new
+            head += f" (last figures {_duration(quiet)} ago)" if shown else ""
         return f"{self.name}: {head}" + (f"; {shown}" if shown else ""), figures
 
     def report(self, *, to_mlflow: bool) -> None:

@@ -76,6 +76,9 @@ def test_a_metric_counts_done_and_epochs_extrapolate_along_steps():
     clock.now += 10
     reporter(512, {"kept": 50, "failure_share": 0.2})
     assert said[-1] == "stage: 25% (50 of 200 kept), 10 s elapsed, ETA 30 s; failure_share=0.2"
+    clock.now += 10
+    reporter(768, {"kept": 230, "failure_share": 0.1})  # the last batch overshoots
+    assert said[-1] == "stage: 100% (200 kept), 20 s elapsed, finishing; failure_share=0.1"
 
     epochs, clock, said, _ = make(
         Measure("epochs", done="epoch", unit="epochs", by_step=True), {"epochs": 4}, every_s=1
@@ -97,7 +100,9 @@ def test_heartbeat_reports_only_when_the_library_is_silent():
     assert not reporter.beat() and len(said) == 1
     clock.now += 0.2
     assert reporter.beat()
-    assert said[-1] == "stage: 10% (1 of 10 steps), 8 s elapsed, ETA 1 min 13 s; loss=2"
+    assert said[-1] == (
+        "stage: 10% (1 of 10 steps), 8 s elapsed, ETA 1 min 13 s (last figures 8 s ago); loss=2"
+    )
     # The heartbeat thread never writes to MLflow (the buffer belongs to the stage's thread).
     assert len(progress_points(recorded)) == 1
 
