@@ -112,9 +112,13 @@ class Progress:
         every_s: float | None = None,
         clock: Callable[[], float] = time.monotonic,
     ):
-        self.name, self.measure = name, measure
-        self.total = measure.total_of(params) if measure else None
-        self._say, self._record, self._clock = say, record, clock
+        self.name, self._say, self._record, self._clock = name, say, record, clock
+        try:
+            self.total = measure.total_of(params) if measure else None
+        except (KeyError, TypeError, ValueError) as exc:  # a report is never worth a failed stage
+            say(f"{name}: progress reports steps only ({exc})")
+            measure, self.total = None, None
+        self.measure = measure
         self.every_s = EVERY_S if every_s is None else every_s  # read now: tests lower it
         self.start = self._last_report = self._last_call = clock()
         self._reported = False

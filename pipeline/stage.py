@@ -224,7 +224,7 @@ def materialize(
         "dagster.code_version": code_version,
         "mrdiff.cache_key": key,
         **{f"mrdiff.upstream.{a}": u.mlflow_run_id for a, u in upstream.items() if u.mlflow_run_id},
-        **source_tags(context.assets_def.op.compute_fn.decorated_fn),
+        **source_tags(getattr(context.assets_def.op.compute_fn, "decorated_fn", None)),
     }
     inputs = input_datasets(upstream)
     cached = store.finished_entry(context.asset_key, key)

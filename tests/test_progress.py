@@ -113,9 +113,16 @@ def test_without_a_measure_a_report_names_the_step_and_the_latest_figures():
     assert said == ["stage: step 4,096, 0 s elapsed; a=1.5 b=2 c=3 d=4"]
 
 
-def test_a_total_path_missing_from_the_params_is_named():
+def test_a_total_path_missing_from_the_params_is_named_and_does_not_fail_the_stage():
     with pytest.raises(KeyError, match="'ppo.total_steps' is not in the stage's params"):
         Measure("ppo.total_steps").total_of({"ppo": {}})
+    reporter, _, said, _ = make(Measure("ppo.total_steps"), {"ppo": {}})
+    reporter(64, {"loss": 1.0})
+    assert said[0] == (
+        "stage: progress reports steps only (\"progress total 'ppo.total_steps' is not in "
+        "the stage's params\")"
+    )
+    assert said[1] == "stage: step 64, 0 s elapsed; loss=1"
 
 
 def test_every_stage_measure_resolves_against_its_paper_params():
