@@ -23,6 +23,7 @@ from mrdiff.planning import PlanningConfig, choose_guidance_scale, evaluate_plan
 from mrdiff.planning import sweep_summary as summarise_sweep
 from mrdiff.plots import plot_sweep
 from pipeline.assets.planning import checked_scenarios
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import StoreError, load_upstream, read_entry
@@ -42,12 +43,15 @@ class LambdaSweepConfig(EdgeConfig):
     OP: ClassVar[str] = "lambda_sweep"
 
     scenario: str = Field("ring", description="Validation scenario (name or YAML path).")
-    repeats: int = Field(10, ge=1, description="Joint plans per lambda.")
-    guidance_window: float = Field(
-        1.0, ge=0, le=1, description="Share of reverse steps guided (the least noisy ones)."
-    )
-    max_gradient: float = Field(
-        0.0, ge=0, description="Clip each state's guide term to this norm; 0: off."
+    # Shared with guided_plans: PlanningConfig's defaults (pipeline/defaults.py).
+    repeats: int = library_field(PlanningConfig, "repeats", ge=1)
+    guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
+    max_gradient: float = library_field(
+        PlanningConfig,
+        "guidance.max_gradient",
+        encode=lambda clip: clip or 0.0,
+        ge=0,
+        description="Clip each state's guide term to this norm; 0: off.",
     )
     seed: int = Field(1, ge=0, description="Seed of the shared noise (the same for every lambda).")
     torch_threads: int = Field(
