@@ -15,7 +15,7 @@ from mrdiff.maze import Maze
 from mrdiff.plots import draw_maze
 from mrdiff.sim.car import ROBOT_RADIUS
 
-__all__ = ["plot_planned_executed", "execution_gif"]
+__all__ = ["plot_planned_executed", "plot_planned_vs_executed", "execution_gif"]
 
 
 def plot_planned_executed(maze: Maze, panels: dict, *, title: str) -> Figure:
@@ -107,3 +107,35 @@ def execution_gif(
         loop=0,
     )
     return buffer.getvalue()
+
+
+def plot_planned_vs_executed(summary, *, title: str) -> Figure:
+    """Per method (rows of execution_summary for one scenario): R_agent and R_obs planned
+    beside executed, and the executed contact and goal shares, mean with a std bar."""
+    fig = Figure(figsize=(12, 4), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    methods = list(summary["method"])
+    x = np.arange(len(methods))
+    panels = (
+        ("R_agent (%)", ("r_agent_planned", "planned"), ("r_agent", "executed")),
+        ("R_obs (%)", ("r_obs_planned", "planned"), ("r_obs", "executed")),
+        ("executed (%)", ("car_contact_pct", "car-car contact"), ("goal_reach_pct", "at goal")),
+    )
+    for ax, (label, *bars) in zip(axes, panels, strict=True):
+        for i, (column, name) in enumerate(bars):
+            ax.bar(
+                x + (i - 0.5) * 0.4,
+                summary[f"{column}_mean"],
+                0.4,
+                yerr=summary[f"{column}_std"].fillna(0.0),
+                capsize=4,
+                label=name,
+            )
+        ax.set_xticks(x, methods, rotation=15)
+        ax.set_ylabel(label)
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -101,6 +101,9 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
         assert f.read(6) == b"GIF89a"
     assert "data:image/png;base64," in meta["figure_executed_paper"].value
     summary = materialisation(first, "execution_table")["table_summary"].value
+    assert "data:image/png;base64," in (
+        materialisation(first, "execution_table")["figure_execution_paper"].value
+    )
     assert "| paper | guided |" in summary and "car-car contact %" in summary
     checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
     assert checks["tracking_error"] and checks["goal_reach"]

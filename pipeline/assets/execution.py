@@ -19,7 +19,7 @@ from mrdiff.execution import (
     execution_metrics,
     execution_summary,
 )
-from mrdiff.execution_plots import execution_gif, plot_planned_executed
+from mrdiff.execution_plots import execution_gif, plot_planned_executed, plot_planned_vs_executed
 from mrdiff.maze import load_maze
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig
@@ -201,7 +201,7 @@ def summary_markdown(summary: pd.DataFrame) -> str:
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -225,9 +225,16 @@ def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -
                 flat[f"{row.scenario}.{row.method}.{name}_mean"] = getattr(row, f"{name}_mean")
             flat[f"{row.scenario}.{row.method}.car_contact_pct_delta"] = row.car_contact_pct_delta
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
+        figures = {
+            f"execution_{name}": plot_planned_vs_executed(
+                summary[summary.scenario == name], title=f"scenario {name!r}: mean +- std"
+            )
+            for name in summary.scenario.unique()
+        }
         return StageResult(
             value=table,
             metadata={k: v for k, v in flat.items() if np.isfinite(v)},
+            figures=figures,
             tables={"summary": summary_markdown(summary)},
         )
 
