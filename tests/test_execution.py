@@ -252,3 +252,24 @@ def test_paired_delta_and_summary():
     assert summary.loc["guided", "r_agent_delta"] == pytest.approx(-2.0)
     assert summary.loc["baseline", "car_contact_pct_delta"] == 0.0
     assert summary.loc["guided", "car_contact_pct_mean"] == pytest.approx(3.0)
+
+
+def test_joint_plans_of_different_sizes_run_in_their_own_batches():
+    lane = resample(np.stack([30 * u, np.zeros_like(u)], -1), speed=1.0)  # moving to the end
+    joint = {
+        ("pair", "baseline", 0): np.stack([lane, lane + [0, 3]]),
+        ("trio", "baseline", 0): np.stack([lane + [0, -3], lane + [0, -6], lane + [0, -9]]),
+        ("trio", "guided", 0): np.stack([lane + [0, -3], lane + [0, -6], lane + [0, -9]]),
+    }
+    executed = execute_plans(plan_table(joint), CONFIG, mazes={"open": OPEN})
+    metrics = execution_metrics(executed, mazes={"open": OPEN}).set_index(["scenario", "method"])
+    assert executed.groupby("scenario").agent.nunique().to_dict() == {"pair": 2, "trio": 3}
+    assert len(executed) == (2 + 3 + 3) * H
+    # 3 m apart the whole way: no interference, no contact, every car on time at its goal.
+    assert (metrics.r_agent == 0).all() and (metrics.car_contact_pct == 0).all()
+    assert (metrics.goal_reach_pct == 100).all() and (metrics.tracking_error_max_m < 0.1).all()
+    # The same plans in the same physics give the same execution, world for world.
+    trio = executed[executed.scenario == "trio"]
+    np.testing.assert_array_equal(
+        trio[trio.method == "baseline"].x.to_numpy(), trio[trio.method == "guided"].x.to_numpy()
+    )
