@@ -7,7 +7,7 @@ Every variant in docs/decisions.md (issue 13) was measured with this script. Key
   MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
       benchmarks/diffusion_variants.py knots=32 columns=[x,y] dim=32 epochs=100
 
-Prints the training time and the quality (the maze and pairs of the paper profile's
+`save=PATH` also writes the checkpoint there. Prints the training time and the quality (the maze and pairs of the paper profile's
 check: 100 pairs, seed 7777), and, last, one JSON line.
 """
 
@@ -18,6 +18,7 @@ import sys
 import time
 
 import dagster as dg
+import torch
 import yaml
 
 from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
@@ -39,10 +40,18 @@ def variant(arguments: list[str]) -> DiffusionConfig:
 
 
 def main(arguments: list[str]) -> None:
+    save = [a.partition("=")[2] for a in arguments if a.startswith("save=")]
+    arguments = [a for a in arguments if not a.startswith("save=")]
     config = variant(arguments)
+    torch.set_num_threads(config.torch_threads)  # sampling too, not only training
     table = load_latest(dg.DagsterInstance.get(), "trajectories")
     begin = time.perf_counter()
-    model, info = train_diffusion(table, config)
+    def log(step: int, metrics: dict) -> None:
+        if "epoch" in metrics:
+            print(f"  epoch {metrics['epoch']}: loss {metrics['epoch_loss']:.4f}, "
+                  f"{metrics['seconds']:.0f} s", flush=True)  # fmt: skip
+
+    model, info = train_diffusion(table, config, log)
     seconds = time.perf_counter() - begin
     stage = DiffusionStageConfig()
     quality, _ = held_out_quality(model, load_maze(stage.maze), stage.eval_pairs, stage.eval_seed)
@@ -50,6 +59,8 @@ def main(arguments: list[str]) -> None:
     print(f"final epoch loss {info['epoch_loss'][-1]:.4f}")
     for key, value in quality.items():
         print(f"  {key:22s} {value:.4f}")
+    if save:
+        torch.save(model.checkpoint(), save[0])
     print(json.dumps({"variant": arguments, "train_seconds": seconds, **quality}))
 
 

@@ -29,9 +29,11 @@ ops:
       n_steps: 256
       schedule: cosine
       prediction: sample
-      dim: 16
+      knots: 32
+      end_weight: 10.0
+      dim: 32
       dim_mults: [1, 2, 4]
-      epochs: 40
+      epochs: 100
       batch_size: 32
       learning_rate: 0.001
       ema_decay: 0.99
@@ -43,6 +45,7 @@ ops:
     config:
       max_wall_contact: 0.05
       max_step_factor: 1.5
+      max_step_ratio: 3.0
   mappo_critic:
     config:
       total_steps: 2000000

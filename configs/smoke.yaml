@@ -19,6 +19,7 @@ ops:
     config:
       max_wall_contact: 1.0
       max_step_factor: 1000.0
+      max_step_ratio: 1000000.0
   mappo_critic:
     config:
       total_steps: 196608

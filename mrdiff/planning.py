@@ -192,7 +192,7 @@ def plan_scenario(
     starts = torch.as_tensor(np.tile(scenario.starts(), (repeats, 1)), dtype=torch.float32)
     goals = torch.as_tensor(np.tile(scenario.goals(), (repeats, 1)), dtype=torch.float32)
     noise = torch.randn(
-        (repeats * n, model.horizon, model.state_dim),
+        (repeats * n, model.length, model.state_dim),
         generator=torch.Generator().manual_seed(config.seed),
     )
     threads = torch.get_num_threads()

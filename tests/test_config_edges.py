@@ -99,7 +99,7 @@ def test_cross_field_errors_of_the_library_name_the_op():
     [
         (
             "nowhere",
-            "unknown maze name 'nowhere'; shipped mazes: ['paper'], or give the path of a "
+            "unknown maze name 'nowhere'; shipped mazes: ['paper', 'twin'], or give the path of a "
             ".yaml file",
         ),
         ("/no/such/maze.yaml", "maze file not found: /no/such/maze.yaml"),

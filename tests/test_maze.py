@@ -456,9 +456,13 @@ def test_paper_maze_arena(paper):
     assert paper.arena == (-15.0, -15.0, 15.0, 15.0)
     assert paper.size == (30.0, 30.0)
     assert paper.walls.shape[1] == 4 and len(paper.walls) > 0
-    # Symmetric under x <-> y: the swapped walls are the same set.
-    swapped = paper.walls[:, [1, 0, 3, 2]]
-    assert {tuple(w) for w in swapped} == {tuple(w) for w in paper.walls}
+
+
+def test_twin_is_the_first_layout_symmetric_under_x_y_swap():
+    twin = load_maze("twin")
+    assert twin.name == "twin" and twin.arena == (-15.0, -15.0, 15.0, 15.0)
+    swapped = twin.walls[:, [1, 0, 3, 2]]
+    assert {tuple(w) for w in swapped} == {tuple(w) for w in twin.walls}
 
 
 def test_paper_route_length_bounds(paper):
@@ -478,36 +482,45 @@ def _with_extra_walls(maze: Maze, extra) -> Maze:
     return Maze(maze.name, maze.arena, np.vstack([maze.walls, extra]), maze.wall_height)
 
 
-def test_paper_has_two_short_routes(paper):
-    shortest = float(paper.geodesic(GOAL).distance_at(START))
-    # Via either side of the core, the route is within 10 % of the shortest.
-    for via in (np.array([-5.5, 5.5]), np.array([5.5, -5.5])):
-        field = paper.geodesic(via)
-        through = float(field.distance_at(START) + field.distance_at(GOAL))
-        assert shortest <= through + 0.5
-        assert through <= 1.1 * shortest
+UPPER_LEFT = [-7.5, 3.5, -3.5, 7.5]  # the central ring's corners either side of the core
+LOWER_RIGHT = [3.5, -7.5, 7.5, -3.5]
+
+
+def _route(maze: Maze, clearance: float = 0.3) -> float:
+    return float(maze.geodesic(GOAL, clearance=clearance).distance_at(START))
+
+
+def test_paper_has_one_shortest_route_and_a_second_at_least_15_percent_longer(paper):
+    shortest = _route(paper)
+    # The upper-left side of the core is walled up: blocking it changes nothing ...
+    assert _route(_with_extra_walls(paper, [UPPER_LEFT])) == pytest.approx(shortest)
+    # ... and blocking the lower-right side leaves only the outer ring, 30 % longer.
+    second = _route(_with_extra_walls(paper, [LOWER_RIGHT]))
+    assert 1.15 * shortest < second < np.inf
+    # Both routes are at least 2 m wide: a car can pass another (1 m from either wall).
+    assert _route(paper, clearance=0.99) < np.inf
+    assert _route(_with_extra_walls(paper, [LOWER_RIGHT]), clearance=0.99) < np.inf
+
+
+def test_twin_has_two_short_routes():
+    twin = load_maze("twin")
+    shortest = _route(twin)
     # Blocking the ring on one side of the core leaves the other side's route, as short.
-    upper_left = [-7.5, 3.5, -3.5, 7.5]
-    lower_right = [3.5, -7.5, 7.5, -3.5]
-    for block in (upper_left, lower_right):
-        blocked = _with_extra_walls(paper, [block])
-        other = float(blocked.geodesic(GOAL).distance_at(START))
-        assert other <= 1.1 * shortest
+    for block in (UPPER_LEFT, LOWER_RIGHT):
+        assert _route(_with_extra_walls(twin, [block])) <= 1.1 * shortest
     # Blocking both leaves only the outer ring: clearly longer, but still a route.
-    both = _with_extra_walls(paper, [upper_left, lower_right])
-    outer = float(both.geodesic(GOAL).distance_at(START))
-    assert 1.2 * shortest < outer < np.inf
+    assert 1.2 * shortest < _route(_with_extra_walls(twin, [UPPER_LEFT, LOWER_RIGHT])) < np.inf
 
 
-def test_paper_shortest_route_passes_one_side_of_the_core(paper):
+def test_paper_shortest_route_passes_right_of_the_core(paper):
     route = paper.geodesic(GOAL).route(START)
 
     def visits(x0, y0, x1, y1):
         x, y = route[:, 0], route[:, 1]
         return bool(((x > x0) & (x < x1) & (y > y0) & (y < y1)).any())
 
-    # Through exactly one of the central ring's two free corners...
-    assert visits(-7.5, 3.5, -3.5, 7.5) != visits(3.5, -7.5, 7.5, -3.5)
+    # Through the central ring's lower-right corner, never its walled-up upper-left ...
+    assert visits(*LOWER_RIGHT) and not visits(*UPPER_LEFT)
     # ... and never along the outer ring's corridors beside the inner blocks.
     assert not visits(-15.0, -4.0, -11.5, 7.5) and not visits(-7.5, 11.5, 4.0, 15.0)
     assert not visits(-4.0, -15.0, 7.5, -11.5) and not visits(11.5, -7.5, 15.0, 4.0)

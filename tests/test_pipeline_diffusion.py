@@ -43,9 +43,10 @@ def test_diffusion_checkpoint_trains_is_checked_cached_and_loadable(instance):
     checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
     assert checks["plan_quality"] is True
     stored = load_latest(instance, "diffusion_checkpoint")
-    model = from_checkpoint(stored, horizon=176, state_dim=4)
+    model = from_checkpoint(stored, horizon=176, state_dim=2)  # a spline of positions
+    assert model.length == 32
     plan = model.sample(torch.tensor([[-11.0, -11.0]]), torch.tensor([[-9.0, -11.0]]), seed=0)
-    assert plan.shape == (1, 176, 4)
+    assert plan.shape == (1, 176, 2)
     second = materialise(instance)
     assert meta(second, "cache_hit") is True
     assert meta(second, "cache_key") == meta(first, "cache_key")
@@ -58,6 +59,7 @@ def test_plan_quality_check_fails_on_wall_contact_or_big_steps():
         "wall_contact_share": 0.01,
         "max_step_m": 0.3,
         "plans_in_wall_share": 0.0,
+        "max_step_ratio": 1.5,
     }
 
     def check(q, **kw):
@@ -69,4 +71,5 @@ def test_plan_quality_check_fails_on_wall_contact_or_big_steps():
     assert not check({**good, "wall_contact_share": 0.2})
     assert not check({**good, "max_step_m": max_plan_step() + 0.01})
     assert not check({**good, "goal_error_m": 0.3})
+    assert not check({**good, "max_step_ratio": 3.5})  # a jump, e.g. next to an inpainted end
     assert max_plan_step() == pytest.approx(1.5 * 2.9975 * 0.14)

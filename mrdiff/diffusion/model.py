@@ -51,20 +51,25 @@ class DiffusionConfig:
     columns: tuple[str, ...] | None = None
     """Trajectory-table columns the model generates; x and y must come first. None: x, y
     when knots > 0 (a spline of positions), else x, y, vx, vy."""
-    knots: int = 0
+    knots: int = 32
     """0: the network generates all H states. K > 0: it generates K control points of a
     clamped cubic B-spline evaluated at the H states (positions only: columns must be
     x, y; K must divide by 2^(levels - 1)); docs/decisions.md, issue 13."""
-    dim: int = 16
-    """Channels of the U-Net's first level (16: 40 epochs fit 12 min on 2 cores)."""
+    end_weight: float = 10.0
+    """Loss weight of the generated rows next to the inpainted start and goal, where a
+    network's error shows as a jump (1: every row alike)."""
+    dim: int = 32
+    """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
+    over 176 states; docs/decisions.md, issue 13)."""
     dim_mults: tuple[int, ...] = (1, 2, 4)
     """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
     kernel: int = 5
-    epochs: int = 40
-    """Passes over the data set (the paper's 40)."""
+    epochs: int = 100
+    """Passes over the data set (the paper's 40; 100 fit the budget over control points,
+    docs/decisions.md, issue 13)."""
     batch_size: int = 32
-    learning_rate: float = 2e-4
-    ema_decay: float = 0.995
+    learning_rate: float = 1e-3
+    ema_decay: float = 0.99
     """Decay of the weight average used for sampling."""
     clip_x0: float | None = 1.0
     """Clip the predicted clean trajectory to this range in normalised units (None: off)."""
@@ -87,6 +92,8 @@ class DiffusionConfig:
         for name in ("n_steps", "dim", "epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.end_weight <= 0:
+            raise ValueError(f"end_weight must be positive, got {self.end_weight}")
         if not 0 <= self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.knots < 0 or 0 < self.knots < 4:
@@ -110,6 +117,7 @@ class TrajectoryDiffusion:
         self.length = config.knots or horizon
         check_horizon(self.length, config.dim_mults)
         self.basis = bspline_basis(config.knots, horizon) if config.knots else None
+        self.rest_rows = 2 if config.knots else 1  # rows the start is inpainted into
         self.config, self.horizon = config, horizon
         self.state_dim = len(config.columns)
         self.low, self.high = low.float(), high.float()
@@ -146,9 +154,12 @@ class TrajectoryDiffusion:
         return torch.cat([scale(starts), scale(goals)], dim=-1)
 
     def inpaint(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """Write start (position, zero velocity) at t = 0 and goal position at t = H-1."""
+        """Write start (position, zero velocity) at t = 0 and goal position at t = H-1.
+
+        A spline starts at rest when its first two control points coincide, so both are the
+        start there (the data's first step is ~1 cm: the car starts from rest)."""
         x = x.clone()
-        x[:, 0, :2] = cond[:, :2]
+        x[:, : self.rest_rows, :2] = cond[:, None, :2]
         x[:, -1, :2] = cond[:, 2:]
         zero_velocity = self.normalise(torch.zeros(self.state_dim))[self._velocity]
         x[:, 0, self._velocity] = zero_velocity
@@ -157,8 +168,11 @@ class TrajectoryDiffusion:
     def _free_mask(self) -> torch.Tensor:
         """1 where the model generates, 0 where inpainting fixes the value [H, state]."""
         mask = torch.ones(self.length, self.state_dim)
-        mask[0, :2] = mask[-1, :2] = 0
+        mask[: self.rest_rows, :2] = mask[-1, :2] = 0
         mask[0, self._velocity] = 0
+        if self.config.end_weight != 1.0:  # the free rows next to the inpainted ends
+            mask[self.rest_rows] *= self.config.end_weight
+            mask[-2] *= self.config.end_weight
         return mask
 
     # --- training ----------------------------------------------------------------------
@@ -181,7 +195,7 @@ class TrajectoryDiffusion:
         else:
             target = self.schedule.v_target(x0, t, noise)
         error = (self.model(x_t, t, cond) - target).square() * mask
-        return error.sum() / (mask.sum() * x0.shape[0])
+        return error.sum() / ((mask > 0).sum() * x0.shape[0])
 
     # --- sampling ----------------------------------------------------------------------
 
@@ -342,7 +356,8 @@ def train_diffusion(
         horizon = states.shape[1]
         if config.knots:
             check_horizon(config.knots, config.dim_mults)
-            data = fit_control_points(bspline_basis(config.knots, horizon), torch.tensor(states))
+            basis = bspline_basis(config.knots, horizon)
+            data = fit_control_points(basis, torch.tensor(states), start_points=2)
         else:
             data = torch.tensor(states)  # a copy: the table's array is read-only
         low = data.reshape(-1, data.shape[-1]).min(0).values

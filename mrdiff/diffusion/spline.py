@@ -48,11 +48,15 @@ def bspline_basis(n_control: int, horizon: int, degree: int = 3) -> torch.Tensor
     return torch.tensor(basis, dtype=torch.float32)
 
 
-def fit_control_points(basis: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
-    """Least-squares control points [B, K, D] of states [B, H, D], with the first and last
-    control points fixed to the first and last states (so the fit keeps them exactly)."""
+def fit_control_points(
+    basis: torch.Tensor, states: torch.Tensor, *, start_points: int = 1
+) -> torch.Tensor:
+    """Least-squares control points [B, K, D] of states [B, H, D], with the first
+    `start_points` control points fixed to the first state (2: the spline starts at rest)
+    and the last one to the last state, so the fit keeps both ends exactly."""
     first, last = states[:, :1], states[:, -1:]
-    ends = basis[:, :1] * first + basis[:, -1:] * last  # [B, H, D]
-    inner = basis[:, 1:-1].double()
+    ends = basis[:, :start_points].sum(-1, keepdim=True) * first + basis[:, -1:] * last
+    inner = basis[:, start_points:-1].double()
     solution = torch.linalg.lstsq(inner.expand(len(states), *inner.shape), (states - ends).double())
-    return torch.cat([first, solution.solution.float(), last], dim=1)
+    fixed = first.expand(-1, start_points, -1)
+    return torch.cat([fixed, solution.solution.float(), last], dim=1)

@@ -16,6 +16,7 @@ from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
 from mrdiff.sim.car import SimConfig, car_geometry
 from pipeline.assets.single_agent import trajectories
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_file_digest, upstream_metadata
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -32,29 +33,30 @@ class DiffusionStageConfig(EdgeConfig):
 
     OP: ClassVar[str] = "diffusion_checkpoint"
 
-    n_steps: int = Field(256, ge=1, description="Denoising steps T.")
-    schedule: Literal["linear", "cosine"] = Field("cosine", description="Noise schedule.")
-    prediction: Literal["sample", "epsilon", "v"] = Field(
-        "sample", description="Network target: the clean trajectory, the noise or v."
+    # Defaults and descriptions are DiffusionConfig's (pipeline/defaults.py); the held-out
+    # evaluation below is this stage's own.
+    n_steps: int = library_field(DiffusionConfig, "n_steps", ge=1)
+    schedule: Literal["linear", "cosine"] = library_field(
+        DiffusionConfig, "schedule", description="Noise schedule."
     )
-    knots: int = Field(
-        0,
-        ge=0,
-        description="0: the U-Net generates all H states (x, y, vx, vy); K >= 4: the K control "
-        "points of a cubic B-spline of positions evaluated at the H states (K must divide "
-        "by 2^(levels - 1)).",
+    prediction: Literal["sample", "epsilon", "v"] = library_field(DiffusionConfig, "prediction")
+    knots: int = library_field(DiffusionConfig, "knots", ge=0)
+    end_weight: float = library_field(DiffusionConfig, "end_weight", gt=0)
+    dim: int = library_field(DiffusionConfig, "dim", ge=1)
+    dim_mults: list[Annotated[int, Ge(1)]] = library_field(
+        DiffusionConfig, "dim_mults", min_length=1
     )
-    dim: int = Field(16, ge=1, description="U-Net channels at the first level.")
-    dim_mults: list[Annotated[int, Ge(1)]] = Field(
-        [1, 2, 4], min_length=1, description="Channel multipliers per level."
+    epochs: int = library_field(DiffusionConfig, "epochs", ge=1)
+    batch_size: int = library_field(
+        DiffusionConfig, "batch_size", ge=1, description="Trajectories per step."
     )
-    epochs: int = Field(40, ge=1, description="Passes over the trajectories.")
-    batch_size: int = Field(32, ge=1, description="Trajectories per step.")
-    learning_rate: float = Field(1e-3, gt=0, description="Adam learning rate.")
-    ema_decay: float = Field(
-        0.99, ge=0, lt=1, description="Decay of the sampling weights' average."
+    learning_rate: float = library_field(
+        DiffusionConfig, "learning_rate", gt=0, description="Adam learning rate."
     )
-    seed: int = Field(0, ge=0, description="Seed of initialisation and batches.")
+    ema_decay: float = library_field(DiffusionConfig, "ema_decay", ge=0, lt=1)
+    seed: int = library_field(
+        DiffusionConfig, "seed", ge=0, description="Seed of initialisation and batches."
+    )
     maze: str = Field("paper", description="Maze of the held-out evaluation pairs.")
     eval_pairs: int = Field(
         100, ge=1, description="Held-out start/goal pairs for the quality check."
@@ -67,6 +69,7 @@ class DiffusionStageConfig(EdgeConfig):
             schedule=self.schedule,
             prediction=self.prediction,
             knots=self.knots,
+            end_weight=self.end_weight,
             dim=self.dim,
             dim_mults=tuple(self.dim_mults),
             epochs=self.epochs,
