@@ -116,7 +116,10 @@ def upstream_versions(context: dg.AssetExecutionContext) -> dict[str, UpstreamVe
             raise StoreError(f"upstream asset {name!r} has never been materialised")
         mat = event.asset_materialization
         # An upstream without a data version still changes the key at each materialisation.
-        version = (mat.tags or {}).get("dagster/data_version") or f"event-{event.storage_id}"
+        # (An EventLogEntry has no storage_id; its run and time identify the event.)
+        version = (mat.tags or {}).get("dagster/data_version") or (
+            f"event-{event.run_id or 'runless'}-{event.timestamp}"
+        )
         run = mat.metadata.get("mlflow_source_run_id")
         path = mat.metadata.get("path")
         out[name] = UpstreamVersion(

@@ -6,6 +6,11 @@ import dagster as dg
 import pytest
 from mlflow import MlflowClient
 
+from mrdiff.data import TrajectoryConfig
+from mrdiff.diffusion.model import DiffusionConfig
+from mrdiff.planning import PlanningConfig
+from mrdiff.rl.mappo import MappoConfig
+from mrdiff.rl.maze_policy import MazePolicyConfig
 from pipeline import home, progress
 from pipeline.assets.coordination import MappoCriticConfig
 from pipeline.assets.diffusion import DiffusionStageConfig
@@ -135,13 +140,14 @@ def test_every_stage_measure_resolves_against_its_paper_params():
         "guided_plans": GuidedPlansConfig().model_dump(),
     }
     totals = {name: STAGES[name].total_of(p) for name, p in params.items()}
-    assert totals == {
-        "single_agent_policy": 400_000,
-        "trajectories": 2_800,
-        "diffusion_checkpoint": 40,
-        "mappo_critic": 2_000_000,
-        "guided_plans": 3,
+    assert totals == {  # the library's defaults are the paper profile (tests/test_defaults.py)
+        "single_agent_policy": MazePolicyConfig().ppo.total_steps,
+        "trajectories": TrajectoryConfig().n_trajectories,
+        "diffusion_checkpoint": DiffusionConfig().epochs,
+        "mappo_critic": MappoConfig().ppo.total_steps,
+        "guided_plans": len(PlanningConfig().methods),
     }
+    assert totals["single_agent_policy"] == 400_000 and totals["guided_plans"] == 3
 
 
 class SlowConfig(dg.Config):

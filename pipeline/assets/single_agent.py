@@ -104,20 +104,19 @@ class TrajectoriesConfig(EdgeConfig):
 
     OP: ClassVar[str] = "trajectories"
 
-    n_trajectories: int = Field(2_800, ge=1, description="Successful trajectories to keep.")
-    horizon: int = Field(176, ge=2, description="States per trajectory, H.")
-    batch: int = Field(256, ge=1, description="Episodes rolled out together.")
-    corner_share: float = Field(
-        0.25,
+    # Defaults and descriptions are TrajectoryConfig's (pipeline/defaults.py).
+    n_trajectories: int = library_field(TrajectoryConfig, "n_trajectories", ge=1)
+    horizon: int = library_field(TrajectoryConfig, "horizon", ge=2)
+    batch: int = library_field(TrajectoryConfig, "batch", ge=1)
+    corner_share: float = library_field(TrajectoryConfig, "corner_share", ge=0, le=1)
+    stochastic: bool = library_field(TrajectoryConfig, "stochastic")
+    max_failure_share: float = library_field(TrajectoryConfig, "max_failure_share", ge=0, le=1)
+    seed: int = library_field(
+        TrajectoryConfig,
+        "seed",
         ge=0,
-        le=1,
-        description="Share of episodes between the lower-left and upper-right rooms.",
+        description="Seed of the start/goal pairs and the actions.",
     )
-    stochastic: bool = Field(True, description="Sample actions (diverse data) or take the mean.")
-    max_failure_share: float = Field(
-        0.5, ge=0, le=1, description="Stop with an error above this failure share."
-    )
-    seed: int = Field(0, ge=0, description="Seed of the start/goal pairs and the actions.")
 
     def to_library(self) -> TrajectoryConfig:
         return TrajectoryConfig(
