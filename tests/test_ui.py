@@ -112,10 +112,11 @@ def mlflow_ui(mlflow_server):
 
 @pytest.fixture(scope="module")
 def launched_run(dagster_ui, mlflow_server) -> dict:
-    """metric_table and everything upstream of it, launched through GraphQL on the tiny
-    profile and polled to its end: {run_id, status, selection, errors}."""
+    """Every asset of the contract and everything upstream of it, launched through GraphQL
+    on the tiny profile and polled to its end: {run_id, status, selection, errors}."""
     server, gql = dagster_ui
-    selection = sorted(_upstream_closure(_dependencies(gql), "metric_table"))
+    deps = _dependencies(gql)
+    selection = sorted(set().union(*(_upstream_closure(deps, key) for key in ASSETS)))
     params = {
         "selector": {
             "repositoryLocationName": "pipeline",
@@ -265,10 +266,10 @@ def test_dagster_asset_graph_shows_the_six_materialised_assets(browser, dagster_
             page.keyboard.press("Alt+KeyE")  # the graph's "expand all groups" shortcut
         for key in ASSETS:
             expect(page.get_by_text(key, exact=True)).to_be_visible()
-        # Each node's status row reports the shared run's materialisation.
+        # Each node's status row reports the shared run's materialisation; the statuses load
+        # after the graph, node by node (seconds each on a busy 2-core machine).
         materialised = page.get_by_text("Materialized", exact=True)
-        expect(materialised.first).to_be_visible()
-        assert materialised.count() >= len(ASSETS)
+        expect(materialised.nth(len(ASSETS) - 1)).to_be_visible(timeout=60_000)
     finally:
         page.screenshot(path=artifacts_dir() / "dagster-asset-graph.png", full_page=True)
         page.context.close()
