@@ -5,10 +5,11 @@ Every variant in docs/decisions.md (issue 13) was measured with this script. Key
 `DiffusionConfig` fields, values YAML (lists for tuples), e.g.
 
   MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
-      benchmarks/diffusion_variants.py knots=32 columns=[x,y] dim=32 epochs=100
+      benchmarks/diffusion_variants.py epochs=40 end_weight=1 torch_threads=1
 
-`save=PATH` also writes the checkpoint there. Prints the training time and the quality (the maze and pairs of the paper profile's
-check: 100 pairs, seed 7777), and, last, one JSON line.
+`save=PATH` also writes the checkpoint there. Prints the training time and the quality
+(the maze and pairs of the paper profile's check: 100 pairs, seed 7777), and, last, one
+JSON line.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main(arguments: list[str]) -> None:
     torch.set_num_threads(config.torch_threads)  # sampling too, not only training
     table = load_latest(dg.DagsterInstance.get(), "trajectories")
     begin = time.perf_counter()
+
     def log(step: int, metrics: dict) -> None:
         if "epoch" in metrics:
             print(f"  epoch {metrics['epoch']}: loss {metrics['epoch_loss']:.4f}, "

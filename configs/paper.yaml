@@ -31,6 +31,7 @@ ops:
       prediction: sample
       knots: 32
       end_weight: 10.0
+      arrive_at_rest: false
       dim: 32
       dim_mults: [1, 2, 4]
       epochs: 100

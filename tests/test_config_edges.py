@@ -162,11 +162,22 @@ def test_a_horizon_the_unet_cannot_take_fails_before_training(instance):
     result = materialize(
         instance,
         [diffusion_checkpoint],
-        {"diffusion_checkpoint": {"config": {"dim_mults": [1, 2, 4]}}},
+        {"diffusion_checkpoint": {"config": {"dim_mults": [1, 2, 4], "knots": 0}}},
     )
     assert not result.success
     message = result.failure_data_for_node("diffusion_checkpoint").error.cause.message
     assert "trajectories.config.horizon = 175 is not accepted" in message
+    assert "must be a multiple of 4" in message
+    assert mlflow_runs() == []
+
+
+def test_knots_the_unet_cannot_take_fail_before_training(instance):
+    result = materialize(
+        instance, [diffusion_checkpoint], {"diffusion_checkpoint": {"config": {"knots": 30}}}
+    )
+    assert not result.success
+    message = result.failure_data_for_node("diffusion_checkpoint").error.cause.message
+    assert "diffusion_checkpoint.config.knots = 30 is not accepted" in message
     assert "must be a multiple of 4" in message
     assert mlflow_runs() == []
 

@@ -94,7 +94,8 @@ def test_collected_rollouts_span_the_horizon(policy, paper):
     table, stats = collect_trajectories(policy, config)
     assert trajectory_problems(table, paper, horizon=176, max_step=MAX_STEP) == []
     assert table.traj_id.nunique() == 24 and stats["kept"] == 24
-    assert stats["failure_share"] == pytest.approx(1 - stats["kept"] / stats["attempted"])
+    usable = stats["reached"] - stats["too_fast"]
+    assert stats["failure_share"] == pytest.approx(1 - usable / stats["attempted"])
     first = table[table.t == 0]
     np.testing.assert_array_equal(first[["x", "y"]], first[["start_x", "start_y"]])
     assert np.abs(first[["vx", "vy"]].to_numpy()).max() == 0.0  # at rest at the start

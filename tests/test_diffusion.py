@@ -93,6 +93,7 @@ def _toy_table(n: int = 8, horizon: int = 16) -> pd.DataFrame:
 
 
 TINY = DiffusionConfig(
+    knots=0,
     n_steps=32,
     dim=32,
     dim_mults=(1, 2),
@@ -193,6 +194,7 @@ def test_config_errors_name_the_field():
 def _trained_on_toy(prediction: str):
     """A tiny model trained to convergence on the toy table, with its loss curves."""
     config = DiffusionConfig(
+        knots=0,
         n_steps=16,
         dim=8,
         dim_mults=(1, 2),

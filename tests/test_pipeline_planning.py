@@ -61,7 +61,7 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     second = run(instance, guidance_scale=3.0)
     assert second.success
     recomputed = {k for k, hit in hits(second).items() if not hit}
-    assert recomputed == {"guided_plans", "metric_table"}
+    assert recomputed == {"guided_plans", "metric_table", "executed_plans", "execution_table"}
     # A bad value fails at the edge with the field's name, before any compute.
     bad = run(instance, selection=[guided_plans.key], guidance_scale=-1.0)
     assert not bad.success

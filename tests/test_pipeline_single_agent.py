@@ -65,6 +65,8 @@ def test_code_location_links_the_stages_by_lineage():
         "plan_quality",
         "formation_error",
         "guidance_reduces_interference",
+        "tracking_error",
+        "goal_reach",
     }
 
 

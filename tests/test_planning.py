@@ -26,7 +26,7 @@ HORIZON = 16
 
 def _model(seed: int = 0) -> TrajectoryDiffusion:
     torch.manual_seed(seed)
-    config = DiffusionConfig(n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
+    config = DiffusionConfig(knots=0, n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
     low, high = torch.tensor([-15.0, -15.0, -3.0, -3.0]), torch.tensor([15.0, 15.0, 3.0, 3.0])
     return TrajectoryDiffusion(config, HORIZON, low, high)
 
@@ -66,7 +66,7 @@ def test_wall_grazing_gives_the_hand_computed_r_obs():
     m = interference(np.stack([p0, p1]), np.zeros((2, 2)), OPEN)
     assert m["r_obs"] == pytest.approx(100 * (1 / 4 + 0) / 2)
     maze = load_maze("paper")  # and a wall inside the maze: the core's face at x = 3.5
-    grazing = np.array([[[3.5 + RHO_OBS - 0.01, 0.0]] * 4, [[-5.5, 0.0]] * 4])
+    grazing = np.array([[[3.5 + RHO_OBS - 0.01, 0.0]] * 4, [[0.0, -5.5]] * 4])
     assert interference(grazing, np.zeros((2, 2)), maze)["r_obs"] == pytest.approx(50.0)
 
 

@@ -55,12 +55,20 @@ def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_sy
     stale = [name for name, (state, _) in status.items() if state == "STALE"]
     assert stale == ["mappo_critic", "guided_plans"]
     assert any("code version" in reason for reason in status["mappo_critic"][1])
-    assert rerun_selection(defs, stale) == ["mappo_critic", "guided_plans", "metric_table"]
+    assert rerun_selection(defs, stale) == [
+        "mappo_critic",
+        "guided_plans",
+        "executed_plans",
+        "metric_table",
+        "execution_table",
+    ]
 
     main([])  # `python -m pipeline.stale`, on the instance at $DAGSTER_HOME
     report = capsys.readouterr().out
     assert "mappo_critic: stale\n  mappo_critic: has a new code version" in report
-    assert "rerun: mappo_critic, guided_plans, metric_table" in report
+    assert (
+        "rerun: mappo_critic, guided_plans, executed_plans, metric_table, execution_table" in report
+    )
 
     env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}
     before = {r.run_id for r in instance.get_runs()}
@@ -81,7 +89,13 @@ def test_a_code_version_bump_marks_it_and_downstream_unsynced_and_rerun_stale_sy
         ).records
         for e in [e.event_log_entry.dagster_event]
     }
-    assert materialized == {"mappo_critic", "guided_plans", "metric_table"}
+    assert materialized == {
+        "mappo_critic",
+        "guided_plans",
+        "executed_plans",
+        "metric_table",
+        "execution_table",
+    }
     assert {state for state, _ in sync_status(instance, defs).values()} == {"FRESH"}
     main(["--selection"])
     assert capsys.readouterr().out.strip() == ""

@@ -58,6 +58,9 @@ class DiffusionConfig:
     end_weight: float = 10.0
     """Loss weight of the generated rows next to the inpainted start and goal, where a
     network's error shows as a jump (1: every row alike)."""
+    arrive_at_rest: bool = False
+    """With knots: inpaint the goal into the last two control points as well, so that the
+    spline arrives at rest (its last step shrinks to nothing instead of jumping)."""
     dim: int = 32
     """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
     over 176 states; docs/decisions.md, issue 13)."""
@@ -118,6 +121,7 @@ class TrajectoryDiffusion:
         check_horizon(self.length, config.dim_mults)
         self.basis = bspline_basis(config.knots, horizon) if config.knots else None
         self.rest_rows = 2 if config.knots else 1  # rows the start is inpainted into
+        self.goal_rows = 2 if config.knots and config.arrive_at_rest else 1
         self.config, self.horizon = config, horizon
         self.state_dim = len(config.columns)
         self.low, self.high = low.float(), high.float()
@@ -160,7 +164,7 @@ class TrajectoryDiffusion:
         start there (the data's first step is ~1 cm: the car starts from rest)."""
         x = x.clone()
         x[:, : self.rest_rows, :2] = cond[:, None, :2]
-        x[:, -1, :2] = cond[:, 2:]
+        x[:, -self.goal_rows :, :2] = cond[:, None, 2:]
         zero_velocity = self.normalise(torch.zeros(self.state_dim))[self._velocity]
         x[:, 0, self._velocity] = zero_velocity
         return x
@@ -168,11 +172,11 @@ class TrajectoryDiffusion:
     def _free_mask(self) -> torch.Tensor:
         """1 where the model generates, 0 where inpainting fixes the value [H, state]."""
         mask = torch.ones(self.length, self.state_dim)
-        mask[: self.rest_rows, :2] = mask[-1, :2] = 0
+        mask[: self.rest_rows, :2] = mask[-self.goal_rows :, :2] = 0
         mask[0, self._velocity] = 0
         if self.config.end_weight != 1.0:  # the free rows next to the inpainted ends
             mask[self.rest_rows] *= self.config.end_weight
-            mask[-2] *= self.config.end_weight
+            mask[-1 - self.goal_rows] *= self.config.end_weight
         return mask
 
     # --- training ----------------------------------------------------------------------
@@ -357,7 +361,10 @@ def train_diffusion(
         if config.knots:
             check_horizon(config.knots, config.dim_mults)
             basis = bspline_basis(config.knots, horizon)
-            data = fit_control_points(basis, torch.tensor(states), start_points=2)
+            goal_points = 2 if config.arrive_at_rest else 1
+            data = fit_control_points(
+                basis, torch.tensor(states), start_points=2, goal_points=goal_points
+            )
         else:
             data = torch.tensor(states)  # a copy: the table's array is read-only
         low = data.reshape(-1, data.shape[-1]).min(0).values

@@ -49,14 +49,17 @@ def bspline_basis(n_control: int, horizon: int, degree: int = 3) -> torch.Tensor
 
 
 def fit_control_points(
-    basis: torch.Tensor, states: torch.Tensor, *, start_points: int = 1
+    basis: torch.Tensor, states: torch.Tensor, *, start_points: int = 1, goal_points: int = 1
 ) -> torch.Tensor:
     """Least-squares control points [B, K, D] of states [B, H, D], with the first
-    `start_points` control points fixed to the first state (2: the spline starts at rest)
-    and the last one to the last state, so the fit keeps both ends exactly."""
+    `start_points` control points fixed to the first state and the last `goal_points` to the
+    last state (2: the spline is at rest there), so the fit keeps both ends exactly."""
     first, last = states[:, :1], states[:, -1:]
-    ends = basis[:, :start_points].sum(-1, keepdim=True) * first + basis[:, -1:] * last
-    inner = basis[:, start_points:-1].double()
+    start_weight = basis[:, :start_points].sum(-1, keepdim=True)
+    goal_weight = basis[:, -goal_points:].sum(-1, keepdim=True)
+    ends = start_weight * first + goal_weight * last
+    inner = basis[:, start_points:-goal_points].double()
     solution = torch.linalg.lstsq(inner.expand(len(states), *inner.shape), (states - ends).double())
-    fixed = first.expand(-1, start_points, -1)
-    return torch.cat([fixed, solution.solution.float(), last], dim=1)
+    fixed_start = first.expand(-1, start_points, -1)
+    fixed_goal = last.expand(-1, goal_points, -1)
+    return torch.cat([fixed_start, solution.solution.float(), fixed_goal], dim=1)

@@ -42,6 +42,7 @@ class DiffusionStageConfig(EdgeConfig):
     prediction: Literal["sample", "epsilon", "v"] = library_field(DiffusionConfig, "prediction")
     knots: int = library_field(DiffusionConfig, "knots", ge=0)
     end_weight: float = library_field(DiffusionConfig, "end_weight", gt=0)
+    arrive_at_rest: bool = library_field(DiffusionConfig, "arrive_at_rest")
     dim: int = library_field(DiffusionConfig, "dim", ge=1)
     dim_mults: list[Annotated[int, Ge(1)]] = library_field(
         DiffusionConfig, "dim_mults", min_length=1
@@ -70,6 +71,7 @@ class DiffusionStageConfig(EdgeConfig):
             prediction=self.prediction,
             knots=self.knots,
             end_weight=self.end_weight,
+            arrive_at_rest=self.arrive_at_rest,
             dim=self.dim,
             dim_mults=tuple(self.dim_mults),
             epochs=self.epochs,
