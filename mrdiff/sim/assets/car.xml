@@ -15,7 +15,7 @@
   2, contype 0, so bumpers never touch each other); car_bumpers use bit 3 (4); chassis none.
 
   Drive: one velocity servo per wheel (4WD, as the Leatherback), ctrlrange +-54.5 rad/s =
-  3.0 m/s at the rim, torque capped at 0.3 N m a wheel (22 N in all, 7 m/s^2 on the 3 kg car,
+  3.0 m/s at the rim, torque capped at 0.3 N m a wheel (22 N in all; measured 2.1 m/s^2 from rest, as the wheel armature adds inertia,
   so a car pushing a wall does not crush into it). Steering: one position servo per front wheel, +-0.6 rad; the two
   targets follow Ackermann geometry from one steering command, whose full deflection is the
   custom numeric max_steer = 0.45 rad (inner wheel 0.54 rad, turning radius 0.62 m); see
