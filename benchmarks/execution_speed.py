@@ -21,31 +21,19 @@ import numpy as np
 import pandas as pd
 
 from mrdiff.execution import ExecutionConfig, execute_plans, execution_metrics
-from mrdiff.maze import Maze, load_maze
+from mrdiff.maze import load_maze
+from mrdiff.oracle import oracle_plans
 from mrdiff.planning import load_scenario
 
 H = 176
 METHODS = ("baseline", "guided", "guided_clearance")
 
 
-def route_plan(maze: Maze, start: np.ndarray, goal: np.ndarray, smooth: int = 9) -> np.ndarray:
-    """[H, 2]: the smoothed geodesic route from start exactly to goal, even in arc length."""
-    path = np.vstack([start, maze.geodesic(goal).route(start), goal])
-    padded = np.pad(path, ((smooth // 2, smooth // 2), (0, 0)), mode="edge")
-    kernel = np.ones(smooth) / smooth
-    path = np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in (0, 1)], -1)
-    path[0], path[-1] = start, goal
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=-1))])
-    s = np.linspace(0.0, along[-1], H)
-    return np.stack([np.interp(s, along, path[:, k]) for k in (0, 1)], axis=-1)
-
-
 def route_plans(scenario_name: str, repeats: int) -> pd.DataFrame:
     scenario = load_scenario(scenario_name)
     maze = load_maze(scenario.maze)
-    joint = [
-        route_plan(maze, s, g) for s, g in zip(scenario.starts(), scenario.goals(), strict=True)
-    ]
+    # Each robot on its smoothed shortest route, even in arc length: the oracle's "span".
+    joint = oracle_plans(maze, scenario.starts(), scenario.goals(), horizon=H, timing="span")
     frames = [
         pd.DataFrame(
             {

@@ -148,12 +148,18 @@ def collect_trajectories(
         attempted += config.batch
         reached = np.flatnonzero(arrival >= 0)
         reached_total += len(reached)
-        spanned = [
-            span_horizon(states[i, : arrival[i] + 1], starts[i], goals[i], config.horizon, period)
-            for i in reached
-        ]
-        ok = [i for i, s in zip(reached, spanned, strict=True) if _max_step(s) <= config.max_step]
-        kept_states.append(np.array([s for s in spanned if _max_step(s) <= config.max_step]))
+        spanned = np.array(
+            [
+                span_horizon(
+                    states[i, : arrival[i] + 1], starts[i], goals[i], config.horizon, period
+                )
+                for i in reached
+            ]
+        ).reshape(len(reached), config.horizon, 5)
+        steps = np.linalg.norm(np.diff(spanned[..., :2], axis=1), axis=-1)
+        drivable = steps.max(axis=1, initial=0.0) <= config.max_step
+        ok = reached[drivable]
+        kept_states.append(spanned[drivable])
         kept_pairs.append(np.concatenate([starts, goals], axis=1)[ok])
         routes.append(_route_lengths(vec.maze, starts[ok], goals[ok], env_config))
         arrivals.append(arrival[ok])
@@ -167,7 +173,7 @@ def collect_trajectories(
                 "train single_agent_policy longer or raise max_failure_share"
             )
     n = config.n_trajectories
-    states = np.concatenate([s for s in kept_states if len(s)])[:n]
+    states = np.concatenate(kept_states)[:n]
     pairs = np.concatenate(kept_pairs)[:n]
     kept = sum(len(s) for s in kept_states)
     path = np.linalg.norm(np.diff(states[..., :2], axis=1), axis=-1).sum(axis=1)
@@ -185,10 +191,6 @@ def collect_trajectories(
     return to_table(states, pairs), stats
 
 
-def _max_step(states: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(states[:, :2], axis=0), axis=-1).max())
-
-
 def span_horizon(
     driven: np.ndarray, start: np.ndarray, goal: np.ndarray, horizon: int, control_period: float
 ) -> np.ndarray:
@@ -196,9 +198,9 @@ def span_horizon(
     arrived (x, y, yaw first; row 0 at the start).
 
     The gap from the last driven position to the exact goal is closed at the last step's
-    speed; the whole motion is then resampled at H evenly spaced times,
-    so that t = 0 is exactly the start and t = H-1 exactly the goal. Slowing down uniformly
-    keeps every step at most the longest one driven. Yaw is interpolated unwrapped; vx, vy
+    speed; the whole motion is then resampled at H evenly spaced times, so that t = 0 is
+    exactly the start and t = H-1 exactly the goal. Slowing down uniformly keeps every step
+    at most the longest one driven. Yaw is interpolated unwrapped; vx, vy
     are finite differences over the control period, 0 at the start (at rest).
     """
     xy = np.vstack([np.asarray(start, float), driven[1:, :2], np.asarray(goal, float)])
@@ -246,13 +248,21 @@ def _rollout(vec, agent, starts, goals, config: TrajectoryConfig, rng):
     return states, arrival
 
 
+def _positions(table: pd.DataFrame, horizon: int):
+    """Positions [n, H, 2], (start, goal) [n, 4] and traj_ids [n] of a table whose every
+    trajectory has `horizon` rows."""
+    ordered = table.sort_values(["traj_id", "t"])
+    ids = ordered.traj_id.unique()
+    xy = ordered[["x", "y"]].to_numpy(float).reshape(len(ids), horizon, 2)
+    pairs = ordered[ordered.t == 0][["start_x", "start_y", "goal_x", "goal_y"]].to_numpy(float)
+    return xy, pairs, ids
+
+
 def arrival_steps(table: pd.DataFrame) -> np.ndarray:
     """Per trajectory, the first step whose state lies on the goal (within
     ENDPOINT_TOLERANCE); H-1 for every trajectory that spans the horizon."""
-    ordered = table.sort_values(["traj_id", "t"])
-    n, horizon = ordered.traj_id.nunique(), int(ordered.t.max()) + 1
-    gap = np.hypot(ordered.x - ordered.goal_x, ordered.y - ordered.goal_y).to_numpy()
-    on_goal = gap.reshape(n, horizon) <= ENDPOINT_TOLERANCE
+    xy, pairs, _ = _positions(table, int(table.t.max()) + 1)
+    on_goal = np.linalg.norm(xy - pairs[:, None, 2:], axis=-1) <= ENDPOINT_TOLERANCE
     return np.where(on_goal.any(axis=1), on_goal.argmax(axis=1), -1)
 
 
@@ -316,11 +326,7 @@ def trajectory_problems(
         )
     if len(wrong):
         return problems
-    ordered = table.sort_values(["traj_id", "t"])
-    n = ordered.traj_id.nunique()
-    xy = ordered[["x", "y"]].to_numpy(float).reshape(n, horizon, 2)
-    pairs = ordered[ordered.t == 0][["start_x", "start_y", "goal_x", "goal_y"]].to_numpy(float)
-    ids = ordered.traj_id.unique()
+    xy, pairs, ids = _positions(table, horizon)
     for row, point, name in ((0, pairs[:, :2], "start"), (-1, pairs[:, 2:], "goal")):
         off = np.linalg.norm(xy[:, row] - point, axis=-1) > ENDPOINT_TOLERANCE
         if off.any():

@@ -156,7 +156,7 @@ def process_gone(pid: int, start: str) -> str | None:
     except ProcessLookupError:
         return f"process {pid} no longer exists"
     except PermissionError:
-        pass  # another user's live process
+        pass  # it exists, owned by another user: /proc below says whether it has exited
     stat = _proc_stat(pid)
     if stat is None:
         return None  # no /proc: trust kill(0)

@@ -81,9 +81,10 @@ class DiffusionConfig:
 
     def __post_init__(self) -> None:
         if self.columns is None:
-            default = ("x", "y") if self.knots else ("x", "y", "vx", "vy")
-            object.__setattr__(self, "columns", default)
-        object.__setattr__(self, "columns", tuple(self.columns))
+            columns = ("x", "y") if self.knots else ("x", "y", "vx", "vy")
+        else:
+            columns = tuple(self.columns)
+        object.__setattr__(self, "columns", columns)
         if self.prediction not in ("epsilon", "sample", "v"):
             raise ValueError(
                 f"prediction must be 'epsilon', 'sample' or 'v', got {self.prediction!r}"
@@ -101,11 +102,22 @@ class DiffusionConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.knots < 0 or 0 < self.knots < 4:
             raise ValueError(f"knots must be 0 (off) or >= 4 (a cubic spline), got {self.knots}")
-        if self.knots and tuple(self.columns) != ("x", "y"):
+        if self.knots and self.columns != ("x", "y"):
             raise ValueError(
                 f"knots = {self.knots} generates positions only: columns must be ('x', 'y'), "
                 f"got {self.columns}"
             )
+
+    @property
+    def start_rows(self) -> int:
+        """Rows the start is inpainted into: a spline starts at rest when its first two
+        control points coincide."""
+        return 2 if self.knots else 1
+
+    @property
+    def goal_rows(self) -> int:
+        """Rows the goal is inpainted into (two when a spline arrives at rest)."""
+        return 2 if self.knots and self.arrive_at_rest else 1
 
 
 class TrajectoryDiffusion:
@@ -120,8 +132,7 @@ class TrajectoryDiffusion:
         self.length = config.knots or horizon
         check_horizon(self.length, config.dim_mults)
         self.basis = bspline_basis(config.knots, horizon) if config.knots else None
-        self.rest_rows = 2 if config.knots else 1  # rows the start is inpainted into
-        self.goal_rows = 2 if config.knots and config.arrive_at_rest else 1
+        self.rest_rows, self.goal_rows = config.start_rows, config.goal_rows
         self.config, self.horizon = config, horizon
         self.state_dim = len(config.columns)
         self.low, self.high = low.float(), high.float()
@@ -359,11 +370,11 @@ def train_diffusion(
         states, pairs = trajectory_array(table, config.columns)
         horizon = states.shape[1]
         if config.knots:
-            check_horizon(config.knots, config.dim_mults)
-            basis = bspline_basis(config.knots, horizon)
-            goal_points = 2 if config.arrive_at_rest else 1
             data = fit_control_points(
-                basis, torch.tensor(states), start_points=2, goal_points=goal_points
+                bspline_basis(config.knots, horizon),
+                torch.tensor(states),
+                start_points=config.start_rows,
+                goal_points=config.goal_rows,
             )
         else:
             data = torch.tensor(states)  # a copy: the table's array is read-only
