@@ -76,4 +76,5 @@ bench: install
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
 	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans
+	$(PY) benchmarks/guidance_anatomy.py   # needs diffusion_checkpoint and mappo_critic
 	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans

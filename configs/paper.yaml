@@ -72,15 +72,19 @@ ops:
       scenarios: [paper]
       methods: [baseline, guided, guided_clearance]
       repeats: 10
-      guidance_scale: 10.0
-      guidance_window: 1.0
+      guidance_scale: 0.01       # chosen by `make sweep` on ring and convoy (issue 14)
+      guidance_window: 0.25
       max_gradient: 0.0
-      clearance_scale: 1.0
+      guidance_space: clean
+      ascent_steps: 4
+      clearance_scale: 0.001
       clearance_margin: 0.5
       seed: 0
   metric_table_guidance_reduces_interference:   # asset check
     config:
       min_reduction: 13.6
+      methods: [guided, guided_clearance]
+      outside_noise: true
   executed_plans:
     config:
       lookahead_min: 0.6

@@ -34,6 +34,7 @@ ops:
   metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
     config:
       min_reduction: -100.0
+      outside_noise: false
   executed_plans:
     config:
       gif_stride: 4

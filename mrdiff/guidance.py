@@ -4,7 +4,9 @@ The sampler holds the plans of R repeats x N robots as one batch x_t [R * N, H, 
 the model's normalised units (row r * N + i is robot i of repeat r). A guide returns the
 term Algorithm 1 adds, scaled by Sigma_t in `NoiseSchedule.step`:
 lambda * grad_i V(X_t), the gradient taken through `model.states` (the unnormaliser, and
-the spline when the model denoises control points), so V sees metres.
+the spline when the model denoises control points), so V sees metres. With
+`space = "clean"` the guide is given the predicted clean plan tau_0(X_t) instead, and its
+term shifts tau_0 (`NoiseSchedule.step`'s x0_guide).
 
 V(X) = mean_t V_phi(joint_state(p_t, v_t, target, offsets)) (`mrdiff.critic.trajectory_value`,
 the joint state the formation env's `state()` gives the critic in training). The clearance
@@ -16,6 +18,7 @@ pushes states out of the walls' reach.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import torch
 
@@ -23,21 +26,36 @@ from mrdiff.critic import Critic, trajectory_value
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.maze import Maze
 
-__all__ = ["GuidanceConfig", "JointGuide", "clip_per_state"]
+__all__ = ["GuidanceConfig", "GuidanceSpace", "JointGuide", "clip_per_state"]
+
+GuidanceSpace = Literal["noisy", "clean"]
 
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """How the reverse process is steered; lambda and the window are chosen on `ring`."""
+    """How the reverse process is steered; chosen on the validation scenarios `ring` and
+    `convoy`, never on `paper` (docs/decisions.md, issue 14)."""
 
-    scale: float = 10.0
-    """lambda: weight of grad V(X_t) in the guided mean mu + lambda Sigma_t grad V (chosen on
-    the `ring` scenario, docs/decisions.md)."""
-    window: float = 1.0
+    scale: float = 0.01
+    """lambda: weight of grad V in the guide term (chosen by `make sweep` on `ring` and
+    `convoy` in the clean space; the noisy space needs ~1e3-1e4x more, as Sigma_t scales it)."""
+    window: float = 0.25
     """Share of the reverse steps that are guided, the last (least noisy) ones, as MPD does:
-    step t is guided when t < window * T (1: every step). The critic never saw noisy states."""
+    step t is guided when t < window * T (1: every step). In the clean space 0.1, 0.25 and 1
+    give the same plans on `ring` and `convoy` (earlier shifts are denoised away), so 0.25
+    saves three quarters of the guide's cost (docs/decisions.md)."""
     max_gradient: float | None = None
     """Clip each state's guide term to this norm (normalised units); None: off."""
+    space: GuidanceSpace = "clean"
+    """Where the guide acts. "noisy": Algorithm 1, grad V(X_t) of the noisy sample added to
+    the mean as lambda Sigma_t grad V. "clean": V of the predicted clean plan tau_0(X_t),
+    whose lambda grad V shifts tau_0 before the posterior mean: the critic sees plans like
+    those it trained on, and the late steps, where Sigma_t is ~1e-4, still move the plan
+    (docs/decisions.md, issue 14)."""
+    ascent_steps: int = 4
+    """"clean" space only: the shift of tau_0 is this many gradient steps of lambda / steps
+    each, every one taken where the last one ended, so the wall term sees the plan the value
+    term pushed (one step overshoots into walls it cannot see; docs/decisions.md)."""
     clearance_scale: float = 0.0
     """Weight of the wall-clearance term (0: value guidance only)."""
     clearance_margin: float = 0.5
@@ -52,6 +70,16 @@ class GuidanceConfig:
             raise ValueError(f"window must be in [0, 1], got {self.window}")
         if self.max_gradient is not None and self.max_gradient <= 0:
             raise ValueError(f"max_gradient must be positive or None, got {self.max_gradient}")
+        if self.space not in get_args(GuidanceSpace):
+            raise ValueError(f"space must be one of {get_args(GuidanceSpace)}, got {self.space!r}")
+        if self.ascent_steps < 1:
+            raise ValueError(f"ascent_steps must be >= 1, got {self.ascent_steps}")
+        if self.ascent_steps > 1 and self.space != "clean":
+            raise ValueError(
+                f"ascent_steps = {self.ascent_steps} needs space 'clean' (the noisy guide is "
+                f"one gradient scaled by Sigma_t), got space {self.space!r}; set ascent_steps "
+                "to 1 for the noisy space"
+            )
         if self.clearance_margin <= 0:
             raise ValueError(f"clearance_margin must be positive, got {self.clearance_margin}")
 
@@ -91,6 +119,7 @@ class JointGuide:
         self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)
         self.offsets = None if offsets is None else torch.as_tensor(offsets, dtype=torch.float32)
         self.guided_below = round(config.window * model.config.n_steps)
+        self.space = config.space  # read by the sampler: which sample the guide is given
 
     def objective(self, x: torch.Tensor) -> torch.Tensor:
         """lambda V(X) + clearance_scale C(X), summed over repeats, of x [R * N, H, state]."""
@@ -109,11 +138,16 @@ class JointGuide:
         return total
 
     def __call__(self, x_t: torch.Tensor, t: int) -> torch.Tensor:
+        """The guide term at step t of x_t, or of the predicted clean plan ("clean" space)."""
         idle = self.config.scale == 0 and self.config.clearance_scale == 0
         if idle or t >= self.guided_below:
             return torch.zeros_like(x_t)
         if len(x_t) % self.n_robots:
             raise ValueError(f"batch {len(x_t)} is not a multiple of {self.n_robots} robots")
-        x = x_t.detach().requires_grad_(True)
-        (gradient,) = torch.autograd.grad(self.objective(x), x)
-        return clip_per_state(gradient, self.config.max_gradient)
+        steps = self.config.ascent_steps
+        start = x = x_t.detach()
+        for _ in range(steps):
+            x = x.requires_grad_(True)
+            (gradient,) = torch.autograd.grad(self.objective(x), x)
+            x = x.detach() + gradient / steps
+        return clip_per_state(x - start, self.config.max_gradient)

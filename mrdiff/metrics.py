@@ -33,7 +33,8 @@ def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[s
     """Metrics of one joint plan: positions [N, H, 2] of N >= 2 robots, goals [N, 2].
 
     r_agent, r_obs in percent; min_separation_m over all pairs and timesteps; goal_error_m
-    the largest end-to-goal distance; path_length_m the mean over robots.
+    the largest end-to-goal distance; path_length_m the mean over robots; in_wall_pct the
+    share of robots whose plan has a state inside a wall (sdf < 0).
     """
     positions = np.asarray(positions, dtype=float)
     if positions.ndim != 3 or positions.shape[-1] != 2 or positions.shape[0] < 2:
@@ -43,7 +44,8 @@ def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[s
     horizon = positions.shape[1]
     nearest = nearest_neighbour_distance(positions)
     t_agent = (nearest < RHO_AGENT).sum(axis=1)
-    t_obs = (maze.sdf(positions) < RHO_OBS).sum(axis=1)
+    clearance = maze.sdf(positions)
+    t_obs = (clearance < RHO_OBS).sum(axis=1)
     steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
     return {
         "r_agent": float(100 * t_agent.mean() / horizon),
@@ -51,6 +53,7 @@ def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[s
         "min_separation_m": float(nearest.min()),
         "goal_error_m": float(np.linalg.norm(positions[:, -1] - goals, axis=-1).max()),
         "path_length_m": float(steps.sum(axis=1).mean()),
+        "in_wall_pct": float(100 * (clearance < 0).any(axis=1).mean()),
     }
 
 

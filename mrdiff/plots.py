@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze
+from mrdiff.metrics import nearest_neighbour_distance
 
 __all__ = [
     "draw_maze",
@@ -22,6 +23,7 @@ __all__ = [
     "plot_value_field",
     "plot_plans",
     "plot_joint_plans",
+    "plot_nearest_neighbour",
     "plot_rates",
 ]
 
@@ -268,6 +270,30 @@ def plot_joint_plans(maze: Maze, panels: dict, goals: np.ndarray, *, title: str)
     return fig
 
 
+def plot_nearest_neighbour(panels: dict, *, threshold: float, title: str) -> Figure:
+    """Each robot's distance to its nearest other robot over t, one panel per method:
+    panels maps a title to positions [N, H, 2]; the interference threshold drawn."""
+    fig = Figure(figsize=(5.2 * len(panels), 3.8), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    for ax, (name, positions) in zip(axes, panels.items(), strict=True):
+        nearest = nearest_neighbour_distance(np.asarray(positions, dtype=float))
+        for i, gaps in enumerate(nearest):
+            ax.plot(gaps, color=f"C{i % 10}", linewidth=1.3, label=f"robot {i}")
+        ax.axhline(threshold, color="black", linestyle="--", linewidth=1.0)
+        ax.text(1, threshold, f" rho_agent {threshold:.3f} m", va="bottom", fontsize=8)
+        under = 100 * (nearest < threshold).mean()
+        ax.set_title(f"{name}: {under:.1f} % of robot-steps under rho_agent")
+        ax.set_xlabel("t (step)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("nearest other robot (m)")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
 def plot_rates(summary, *, title: str) -> Figure:
     """R_agent and R_obs (mean with a std error bar) per method, from `summarise`'s rows."""
     fig = Figure(figsize=(8, 4), dpi=110)
@@ -288,19 +314,25 @@ def plot_rates(summary, *, title: str) -> Figure:
 
 
 def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
-    """R_agent and R_obs (mean +- std) against lambda, from `sweep_summary`; chosen marked."""
+    """R_agent and R_obs (mean +- std) against lambda, one line per scenario, from
+    `sweep_summary`; the chosen lambda marked."""
     fig = Figure(figsize=(8, 4), dpi=110)
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
+    summary = summary.assign(scenario=summary.get("scenario", "validation"))
     scales = summary["guidance_scale"].to_numpy(float)
+    # Linear up to the smallest lambda swept, logarithmic above: 0 and 0.002 ... 100 all show.
+    linthresh = scales[scales > 0].min() if (scales > 0).any() else 1.0
     for ax, name, label in zip(
         axes, ("r_agent", "r_obs"), ("R_agent (%)", "R_obs (%)"), strict=True
     ):
-        means, stds = summary[f"{name}_mean"], summary[f"{name}_std"].fillna(0.0)
-        ax.errorbar(scales, means, yerr=stds, marker="o", capsize=4)
+        for scenario, rows in summary.groupby("scenario", sort=False):
+            means, stds = rows[f"{name}_mean"], rows[f"{name}_std"].fillna(0.0)
+            ax.errorbar(rows["guidance_scale"], means, yerr=stds, marker="o", capsize=4)
+            ax.lines[-1].set_label(str(scenario))
         ax.axvline(chosen, color="C3", linestyle="--", label=f"chosen lambda = {chosen:g}")
-        ax.set_xscale("symlog", linthresh=1.0)
-        ax.set_xlim(-0.5, max(scales.max(), 1.0) * 1.5)  # lambda >= 0: no negative half
+        ax.set_xscale("symlog", linthresh=linthresh)
+        ax.set_xlim(-0.5 * linthresh, max(scales.max(), linthresh) * 1.5)  # no negative half
         ax.set_xlabel("lambda")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

@@ -58,6 +58,8 @@ CONFIGS = [
             "accepted: ['baseline', 'guided', 'guided_clearance']",
         ),
         (GuidedPlansConfig, "repeats", 0, "greater than or equal to 1"),
+        (GuidedPlansConfig, "guidance_space", "x0", "accepted: ['noisy', 'clean']"),
+        (GuidedPlansConfig, "ascent_steps", 0, "greater than or equal to 1"),
     ],
 )
 def test_a_value_out_of_bounds_is_one_line_naming_op_and_field(config, field, value, accepted):
@@ -91,6 +93,10 @@ def test_each_config_names_an_op_of_the_code_location():
 def test_cross_field_errors_of_the_library_name_the_op():
     with pytest.raises(ConfigFieldError, match=r"^mappo_critic\.config: target_distance"):
         config = MappoCriticConfig(target_distance_min=30.0, target_distance_max=5.0)
+        config.library(config.to_library)
+    # Ascent steps are a clean-space setting: the noisy guide says how to set it.
+    with pytest.raises(ConfigFieldError, match=r"^guided_plans\.config: ascent_steps = 4 needs"):
+        config = GuidedPlansConfig(guidance_space="noisy")
         config.library(config.to_library)
 
 

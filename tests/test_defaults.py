@@ -64,7 +64,7 @@ def test_the_lambda_sweep_shares_guided_plans_defaults():
     from pipeline.assets.sweep import LambdaSweepConfig
 
     sweep, plans = LambdaSweepConfig(), CONFIGS["guided_plans"]()
-    for name in ("repeats", "guidance_window", "max_gradient"):
+    for name in ("repeats", "guidance_window", "max_gradient", "guidance_space", "ascent_steps"):
         assert getattr(sweep, name) == getattr(plans, name), name
     for name, field in LambdaSweepConfig.model_fields.items():
         assert field.description, f"lambda_sweep.config.{name} has no description"

@@ -50,3 +50,17 @@ def test_the_shipped_maze_shares_one_route_and_twin_splits_it():
         load_maze("paper"), scenario.starts(), scenario.goals(), horizon=176, timing="span"
     )
     np.testing.assert_array_equal(plans[:, -1], scenario.goals())
+
+
+def test_the_validation_variant_of_paper_shares_its_route_from_other_places():
+    """`convoy` (issue 14) can show the effect guidance removes: its robots share the route
+    too, from starts and goals none of which is a `paper` robot's."""
+    convoy, paper = load_scenario("convoy"), load_scenario("paper")
+    assert convoy.maze == paper.maze and convoy.n_robots == paper.n_robots
+    for ours, theirs in ((convoy.starts(), paper.starts()), (convoy.goals(), paper.goals())):
+        gaps = np.linalg.norm(ours[:, None] - theirs[None], axis=-1)
+        assert gaps.min() > 0.3
+    metrics = oracle_metrics(
+        load_maze("paper"), convoy.starts(), convoy.goals(), horizon=176, timing="span"
+    )
+    assert metrics["r_agent"] >= 40.0

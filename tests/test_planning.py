@@ -5,6 +5,7 @@ import torch
 
 from mrdiff.critic import Critic
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.diffusion.schedule import NoiseSchedule
 from mrdiff.guidance import GuidanceConfig, JointGuide, clip_per_state
 from mrdiff.joint_state import block_dim
 from mrdiff.maze import Maze, load_maze
@@ -68,12 +69,17 @@ def test_wall_grazing_gives_the_hand_computed_r_obs():
     maze = load_maze("paper")  # and a wall inside the maze: the core's face at x = 3.5
     grazing = np.array([[[3.5 + RHO_OBS - 0.01, 0.0]] * 4, [[0.0, -5.5]] * 4])
     assert interference(grazing, np.zeros((2, 2)), maze)["r_obs"] == pytest.approx(50.0)
+    assert interference(grazing, np.zeros((2, 2)), maze)["in_wall_pct"] == 0.0  # sdf > 0
+    # One state of robot 0 inside the core (sdf < 0): one robot of two enters a wall.
+    inside = grazing.copy()
+    inside[0, 2] = [3.0, 0.0]
+    assert interference(inside, np.zeros((2, 2)), maze)["in_wall_pct"] == pytest.approx(50.0)
 
 
 def test_value_gradient_equals_the_hand_derivative():
     model, n = _model(), 4
     critic = _formation_x_critic(n)
-    config = GuidanceConfig(scale=2.0)
+    config = GuidanceConfig(scale=2.0, window=1.0)
     guide = JointGuide(
         model, config, n_robots=n, critic=critic, target=torch.zeros(2), offsets=torch.zeros(n, 2)
     )
@@ -92,7 +98,7 @@ def test_one_guided_step_is_mu_plus_lambda_sigma_gradient():
     critic = _formation_x_critic(n)
     guide = JointGuide(
         model,
-        GuidanceConfig(scale=3.0),
+        GuidanceConfig(scale=3.0, window=1.0, space="noisy", ascent_steps=1),
         n_robots=n,
         critic=critic,
         target=torch.zeros(2),
@@ -108,6 +114,37 @@ def test_one_guided_step_is_mu_plus_lambda_sigma_gradient():
     free = model._free_mask().bool().expand_as(x)
     torch.testing.assert_close((guided - plain)[free], expected[free])
     torch.testing.assert_close(guided[~free], plain[~free])  # re-inpainted
+
+
+def test_a_clean_space_step_shifts_the_predicted_plan_by_lambda_gradient():
+    model, n, t = _model(), 4, 5
+    guide = JointGuide(
+        model,
+        GuidanceConfig(scale=3.0, window=1.0, space="clean"),
+        n_robots=n,
+        critic=_formation_x_critic(n),
+        target=torch.zeros(2),
+        offsets=torch.zeros(n, 2),
+    )
+    starts, goals = torch.randn(n, 2), torch.randn(n, 2)
+    cond = model.condition(starts, goals)
+    x = model.inpaint(torch.randn(n, HORIZON, 4), cond)
+    noise = torch.randn_like(x)
+    plain = model.reverse_step(x, t, cond, noise)
+    guided = model.reverse_step(x, t, cond, noise, guide)
+    # The linear critic's gradient is the same at every plan, so the shift of tau_0 is
+    # guide(x) and the mean moves by the posterior's tau_0 coefficient times it (no Sigma_t).
+    expected = model.schedule.coef_x0[t] * guide(x, t)
+    free = model._free_mask().bool().expand_as(x)
+    torch.testing.assert_close((guided - plain)[free], expected[free])
+    torch.testing.assert_close(guided[~free], plain[~free])
+    # Why: late in the paper's 256 cosine steps the mean's guide term, Sigma_t, is ~200x
+    # smaller than the clean plan's share of the mean (hand values of the schedule).
+    paper = NoiseSchedule(256, "cosine")
+    assert paper.coef_x0[10] == pytest.approx(0.1513, abs=1e-4)
+    assert paper.posterior_variance[10] == pytest.approx(7.91e-4, rel=1e-3)
+    with pytest.raises(ValueError, match=r"space must be one of \('noisy', 'clean'\), got 'x0'"):
+        GuidanceConfig(space="x0")
 
 
 def test_window_and_clipping():

@@ -146,4 +146,4 @@ def test_sweep_curves_carry_the_means_and_mark_the_choice():
         curve, chosen = ax.lines[0], ax.lines[-1]
         assert list(curve.get_ydata()) == means
         assert list(chosen.get_xdata()) == [10.0, 10.0]
-        assert ax.get_xlim()[0] == pytest.approx(-0.5)
+        assert ax.get_xlim()[0] == pytest.approx(-5.0)  # half the smallest lambda swept

@@ -45,6 +45,26 @@ def test_sweep_summary_and_the_criterion_by_hand():
         sweep_summary(metrics[metrics.guidance_scale > 0])
 
 
+def test_the_criterion_over_two_validation_scenarios_needs_every_one():
+    ring = pd.concat(
+        [rows(0.0, [10.0], [1.0]), rows(0.01, [4.0], [2.0]), rows(0.02, [0.0], [2.5])]
+    ).assign(scenario="ring")
+    convoy = pd.concat(
+        [rows(0.0, [60.0], [0.0]), rows(0.01, [20.0], [1.0]), rows(0.02, [5.0], [3.5])]
+    ).assign(scenario="convoy")
+    summary = sweep_summary(pd.concat([ring, convoy]))
+    convoy_rows = summary[summary.scenario == "convoy"].set_index("guidance_scale")
+    assert convoy_rows.r_agent_delta.to_dict() == {0.0: 0.0, 0.01: -40.0, 0.02: -55.0}
+    # 0.02 drops most on both, but raises convoy's R_obs 3.5 points: 0.01 is chosen.
+    assert choose_guidance_scale(summary, max_obs_rise=3.0) == 0.01
+    assert choose_guidance_scale(summary, max_obs_rise=4.0) == 0.02
+    # Equal mean drops: the smaller lambda.
+    tie = summary.assign(r_agent_delta=summary.r_agent_delta.where(summary.guidance_scale == 0, -1))
+    assert choose_guidance_scale(tie, max_obs_rise=4.0) == 0.01
+    with pytest.raises(ValueError, match=r"scenarios \['convoy'\] have none"):
+        sweep_summary(pd.concat([ring, convoy[convoy.guidance_scale > 0]]))
+
+
 def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp_path):
     upstream = ["single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"]
     ops = {k: v for k, v in TINY_PIPELINE_OPS.items() if k in upstream}
@@ -71,12 +91,19 @@ def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp
     # Two workers: each partition's run started before the other one ended.
     assert first.start_time < second.end_time and second.start_time < first.end_time
     summary = load_latest(instance, "lambda_sweep_summary")
-    assert list(summary.guidance_scale) == [0.0, 10.0]
-    assert summary.r_agent_delta.iloc[0] == 0.0
+    # Both validation scenarios, each with its own baseline.
+    assert sorted(zip(summary.scenario, summary.guidance_scale, strict=True)) == [
+        ("convoy", 0.0),
+        ("convoy", 10.0),
+        ("ring", 0.0),
+        ("ring", 10.0),
+    ]
+    assert (summary[summary.guidance_scale == 0].r_agent_delta == 0.0).all()
     event = instance.get_latest_materialization_event(dg.AssetKey("lambda_sweep_summary"))
     meta = event.asset_materialization.metadata
     assert meta["chosen_lambda"].value in (0.0, 10.0)
-    assert "| 0 " in meta["table_sweep"].value and "| 10" in meta["table_sweep"].value
+    assert "| ring | 0 " in meta["table_sweep"].value
+    assert "| convoy | 10" in meta["table_sweep"].value
 
     # The partition's lambda is in its cache key: the two partitions hold different values.
     versions = {
@@ -103,7 +130,7 @@ def test_the_sweep_location_refers_to_the_main_assets():
 
 
 def test_a_sweep_mixing_settings_or_without_its_baseline_is_refused(tmp_path):
-    ring = {"scenario": "ring", "repeats": 10, "seed": 1}
+    ring = {"scenarios": ["ring", "convoy"], "repeats": 10, "seed": 1}
 
     def entry(settings):
         return PartitionEntry("v", tmp_path, settings)

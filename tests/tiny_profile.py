@@ -30,7 +30,9 @@ TINY_PIPELINE_OPS = {
     **TINY_OPS,
     "single_agent_policy_held_out_success": {"config": {"min_success": 0.0}},
     "guided_plans": {"config": {"repeats": 2}},
-    "metric_table_guidance_reduces_interference": {"config": {"min_reduction": -100.0}},
+    "metric_table_guidance_reduces_interference": {
+        "config": {"min_reduction": -100.0, "outside_noise": False}
+    },
     # Untrained plans jump and cross walls: the cars cannot follow them.
     "executed_plans": {"config": {"gif_stride": 25}},
     "executed_plans_tracking_error": {"config": {"max_mean_error": 1000.0}},

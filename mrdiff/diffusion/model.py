@@ -31,7 +31,14 @@ __all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide",
 
 Prediction = Literal["epsilon", "sample", "v"]
 Guide = Callable[[torch.Tensor, int], torch.Tensor]
-"""guide(x_t, t) -> lambda * grad log-value w.r.t. x_t (normalised space), shaped like x_t."""
+"""guide(x, t) -> lambda * grad log-value w.r.t. x (normalised space), shaped like x. x is
+x_t, or the predicted clean plan when the guide's `space` attribute is "clean"."""
+
+
+def _with_grad(guide: Guide, x: torch.Tensor, t: int) -> torch.Tensor:
+    with torch.enable_grad():
+        return guide(x, t)
+
 
 _VELOCITY = ("vx", "vy")
 
@@ -279,15 +286,28 @@ class TrajectoryDiffusion:
         guide: Guide | None = None,
     ) -> torch.Tensor:
         """Algorithm 1's inner step on normalised x_t [B, H, state]: the (guided) mean
-        mu + Sigma_t guide(x_t, t) plus sqrt(Sigma_t) noise, then start and goal re-inpainted."""
+        mu + Sigma_t guide(x_t, t) plus sqrt(Sigma_t) noise, then start and goal re-inpainted.
+        A guide whose `space` is "clean" shifts the predicted clean plan instead."""
         tt = torch.full((len(x),), t, dtype=torch.long)
         eps = self.predict_noise(x, tt, cond)
-        gradient = None
-        if guide is not None:
-            with torch.enable_grad():
-                gradient = guide(x, t)
+        gradient, x0_guide = None, None
+
+        def clean_guide(x0: torch.Tensor) -> torch.Tensor:
+            # The guide sees the predicted clean plan, ends inpainted as in the final plan.
+            return _with_grad(guide, self.inpaint(x0, cond), t)
+
+        if guide is not None and getattr(guide, "space", "noisy") == "clean":
+            x0_guide = clean_guide
+        elif guide is not None:
+            gradient = _with_grad(guide, x, t)
         step = self.schedule.step(
-            eps, t, x, noise=noise, guide_gradient=gradient, clip_x0=self.config.clip_x0
+            eps,
+            t,
+            x,
+            noise=noise,
+            guide_gradient=gradient,
+            clip_x0=self.config.clip_x0,
+            x0_guide=x0_guide,
         )
         return self.inpaint(step.prev_sample, cond)
 

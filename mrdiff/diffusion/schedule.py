@@ -9,6 +9,7 @@ Computed in float64 and stored as float32 tensors. Equation numbers are the pape
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -112,18 +113,23 @@ class NoiseSchedule:
         noise: torch.Tensor | None = None,
         guide_gradient: torch.Tensor | None = None,
         clip_x0: float | None = None,
+        x0_guide: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ) -> StepOutput:
         """One reverse step from tau_t with predicted noise eps.
 
         1. tau_0 from eps (optionally clipped to [-clip_x0, clip_x0], as Diffuser does);
         2. mu from the posterior (equal to (rev) when nothing is clipped);
         3. guided mean mu + Sigma_t * guide_gradient (the gradient already scaled by lambda);
+           or, with x0_guide, tau_0 shifted by x0_guide(tau_0) before step 2 (the guide
+           sees the predicted clean plan, and its shift is not damped by Sigma_t);
         4. tau_t-1 = mean + sqrt(Sigma_t) z, with no noise at the last step t = 0.
         """
         tt = torch.full((x_t.shape[0],), t, dtype=torch.long)
         pred_x0 = self.predict_x0(x_t, tt, eps)
         if clip_x0 is not None:
             pred_x0 = pred_x0.clamp(-clip_x0, clip_x0)
+        if x0_guide is not None:
+            pred_x0 = pred_x0 + x0_guide(pred_x0)
         mean = self.posterior_mean(pred_x0, x_t, tt)
         variance = self.posterior_variance[t]
         if guide_gradient is not None:

@@ -1,7 +1,7 @@
 """Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
 
 import dataclasses
-from typing import ClassVar
+from typing import ClassVar, get_args
 
 import dagster as dg
 import numpy as np
@@ -11,8 +11,9 @@ from pydantic import Field
 
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.guidance import GuidanceConfig
+from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
+from mrdiff.metrics import RHO_AGENT
 from mrdiff.planning import (
     METHODS,
     PlanningConfig,
@@ -24,7 +25,7 @@ from mrdiff.planning import (
     plan_scenario,
     summarise,
 )
-from mrdiff.plots import plot_joint_plans, plot_rates
+from mrdiff.plots import plot_joint_plans, plot_nearest_neighbour, plot_rates
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
 from pipeline.defaults import library_field
@@ -34,6 +35,15 @@ from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
 
 GROUP = "planning"
+
+
+def known_space(space: str) -> str:
+    """The guidance space, or a ValueError naming the accepted ones (a config validator)."""
+    if space not in get_args(GuidanceSpace):
+        raise ValueError(
+            f"unknown guidance_space {space!r}; accepted: {list(get_args(GuidanceSpace))}"
+        )
+    return space
 
 
 class GuidedPlansConfig(EdgeConfig):
@@ -60,6 +70,8 @@ class GuidedPlansConfig(EdgeConfig):
         ge=0,
         description="Clip each state's guide term to this norm (normalised); 0: off.",
     )
+    guidance_space: str = library_field(PlanningConfig, "guidance.space")
+    ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
     clearance_scale: float = library_field(PlanningConfig, "clearance_scale", ge=0)
     clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
     seed: int = library_field(
@@ -75,6 +87,11 @@ class GuidedPlansConfig(EdgeConfig):
             raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
         return methods
 
+    @pydantic.field_validator("guidance_space")
+    @classmethod
+    def _known_space(cls, space: str) -> str:
+        return known_space(space)
+
     def to_library(self) -> PlanningConfig:
         return PlanningConfig(
             methods=tuple(self.methods),
@@ -83,6 +100,8 @@ class GuidedPlansConfig(EdgeConfig):
                 scale=self.guidance_scale,
                 window=self.guidance_window,
                 max_gradient=self.max_gradient or None,
+                space=self.guidance_space,
+                ascent_steps=self.ascent_steps,
                 clearance_margin=self.clearance_margin,
             ),
             clearance_scale=self.clearance_scale,
@@ -91,7 +110,7 @@ class GuidedPlansConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="2",
+    code_version="3",  # 3: the guidance space (issue 14)
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -135,6 +154,11 @@ def guided_plans(
                 scenario.goals(),
                 title=f"scenario {scenario.name!r}, repeat 0: the same initial noise per method",
             )
+            figures[f"nearest_neighbour_{scenario.name}"] = plot_nearest_neighbour(
+                panels,
+                threshold=RHO_AGENT,
+                title=f"scenario {scenario.name!r}, repeat 0: each robot's nearest other robot",
+            )
         metadata = {
             "rows": len(plans),
             "scenarios": [s.name for s in scenarios],
@@ -169,19 +193,30 @@ def checked_scenarios(
     return scenarios, mazes
 
 
+def _paired(row, name: str) -> str:
+    """'[low, high], p' of a method's delta to the baseline; '' for the baseline itself."""
+    low = getattr(row, f"{name}_ci_low")
+    if row.method == "baseline" or not np.isfinite(low):
+        return ""
+    return (
+        f"[{low:+.1f}, {getattr(row, f'{name}_ci_high'):+.1f}], p {getattr(row, f'{name}_p'):.3f}"
+    )
+
+
 def summary_markdown(summary) -> str:
-    """The mean +- std per scenario and method, with the delta to the scenario's baseline."""
+    """The mean +- std per scenario and method, with the delta to the scenario's baseline,
+    its 95 % paired bootstrap interval and signed-rank p-value."""
     lines = [
-        "| scenario | method | R_agent % | delta | relative | R_obs % | delta | goal error m | "
-        "min separation m | path m | plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | method | R_agent % | delta | 95 % CI, p | relative | R_obs % | delta "
+        "| 95 % CI, p | goal error m | min separation m | path m | plan s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
         lines.append(
             f"| {row.scenario} | {row.method} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
-            f"| {row.r_agent_delta:+.1f} | {row.r_agent_relative:+.0%} "
+            f"| {row.r_agent_delta:+.1f} | {_paired(row, 'r_agent')} | {row.r_agent_relative:+.0%} "
             f"| {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
-            f"| {row.r_obs_delta:+.1f} | {row.goal_error_m_mean:.1e} "
+            f"| {row.r_obs_delta:+.1f} | {_paired(row, 'r_obs')} | {row.goal_error_m_mean:.1e} "
             f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
             f"| {row.plan_seconds_mean:.1f} |"
         )
@@ -189,7 +224,7 @@ def summary_markdown(summary) -> str:
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",  # 2: paired bootstrap intervals and signed-rank p-values (issue 14)
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -209,6 +244,9 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
                 flat[f"{prefix}_std"] = getattr(row, f"{name}_std")
                 flat[f"{prefix}_delta"] = getattr(row, f"{name}_delta")
                 flat[f"{prefix}_relative"] = getattr(row, f"{name}_relative")
+                if row.method != "baseline":  # the paired measures of the delta
+                    for stat in ("delta_std", "ci_low", "ci_high", "p"):
+                        flat[f"{prefix}_{stat}"] = getattr(row, f"{name}_{stat}")
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"rates_{name}": plot_rates(
@@ -233,24 +271,59 @@ class InterferenceCheckConfig(EdgeConfig):
         13.6,
         ge=-100,
         le=100,
-        description="Points by which guided must lower R_agent (the paper's delta); "
-        "negative: the check only reports.",
+        description="Points by which each checked method must lower R_agent (the paper's "
+        "delta); negative: the check only reports.",
     )
+    methods: list[str] = Field(
+        ["guided", "guided_clearance"],
+        min_length=1,
+        description=f"Guided methods the check holds to min_reduction, of {METHODS[1:]}; "
+        "those guided_plans did not run are skipped.",
+    )
+    outside_noise: bool = Field(
+        True,
+        description="Also require the 95 % paired bootstrap interval of each drop to lie "
+        "below 0 (the drop is outside the repeats' noise).",
+    )
+
+    @pydantic.field_validator("methods")
+    @classmethod
+    def _guided_methods(cls, methods: list[str]) -> list[str]:
+        unknown = [m for m in methods if m not in METHODS[1:]]
+        if unknown:
+            raise ValueError(f"unknown guided methods {unknown}; accepted: {list(METHODS[1:])}")
+        return methods
 
 
 @dg.asset_check(asset=metric_table, name="guidance_reduces_interference")
 def guidance_reduces_interference(
     config: InterferenceCheckConfig, metric_table
 ) -> dg.AssetCheckResult:
-    """On every scenario, guided lowers the mean R_agent below baseline by min_reduction."""
-    summary = summarise(metric_table)
+    """On every scenario, each checked guided method lowers the mean R_agent below the
+    baseline by min_reduction, its paired interval below 0 when outside_noise is set."""
+    passed, metadata = guidance_verdict(summarise(metric_table), config)
+    return dg.AssetCheckResult(passed=passed, metadata=metadata)
+
+
+def guidance_verdict(summary: pd.DataFrame, config: InterferenceCheckConfig) -> tuple[bool, dict]:
+    """The check's verdict and metadata from `summarise`'s rows."""
     rows = summary.set_index(["scenario", "method"])
-    deltas = {
-        name: float(rows.loc[(name, "guided"), "r_agent_delta"])
-        for name in summary.scenario.unique()
-        if (name, "guided") in rows.index and (name, "baseline") in rows.index
+    deltas, intervals = {}, {}
+    for name in summary.scenario.unique():
+        for method in config.methods:
+            if (name, method) in rows.index and (name, "baseline") in rows.index:
+                row = rows.loc[(name, method)]
+                deltas[f"{name}.{method}"] = float(row.r_agent_delta)
+                intervals[f"{name}.{method}"] = [
+                    float(row.r_agent_ci_low),
+                    float(row.r_agent_ci_high),
+                ]
+    large = all(d <= -config.min_reduction for d in deltas.values())
+    clear = all(high < 0 for _, high in intervals.values()) or not config.outside_noise
+    metadata = {
+        "r_agent_delta": deltas,
+        "r_agent_ci95": intervals,
+        "min_reduction": config.min_reduction,
+        "outside_noise": config.outside_noise,
     }
-    return dg.AssetCheckResult(
-        passed=bool(deltas) and all(d <= -config.min_reduction for d in deltas.values()),
-        metadata={"r_agent_delta": deltas, "min_reduction": config.min_reduction},
-    )
+    return bool(deltas) and large and clear, metadata

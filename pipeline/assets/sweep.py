@@ -1,6 +1,6 @@
-"""The lambda sweep on the validation scenario: one static partition per lambda, aggregated.
+"""The lambda sweep on the validation scenarios: one static partition per lambda, aggregated.
 
-`lambda_sweep` plans the validation scenario (never `paper`) with value guidance at its
+`lambda_sweep` plans the validation scenarios (never `paper`) with value guidance at its
 partition's lambda (lambda = 0 is the baseline, bit for bit, from the same noise) and stores
 the metric rows; `lambda_sweep_summary` reads the latest materialisation of every partition,
 tabulates R_agent and R_obs against lambda and picks lambda by the criterion of
@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import dagster as dg
 import pandas as pd
+import pydantic
 from pydantic import Field
 
 from mrdiff.critic import critic_from_state
@@ -22,7 +23,7 @@ from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning import PlanningConfig, choose_guidance_scale, evaluate_plans, plan_scenario
 from mrdiff.planning import sweep_summary as summarise_sweep
 from mrdiff.plots import plot_sweep
-from pipeline.assets.planning import checked_scenarios
+from pipeline.assets.planning import checked_scenarios, known_space
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
@@ -31,7 +32,11 @@ from pipeline.tracking import MlflowTracking
 
 GROUP = "sweeps"
 # Every lambda of the sweep in docs/decisions.md; 0 is the baseline the deltas refer to.
-LAMBDAS = dg.StaticPartitionsDefinition(["0", "3", "10", "30", "100", "300", "1000"])
+# The small ones are the clean space's (a shift of the clean plan), the large ones the noisy
+# space's (scaled by Sigma_t, ~1e-4 late in sampling).
+LAMBDAS = dg.StaticPartitionsDefinition(
+    ["0", "0.002", "0.005", "0.01", "0.02", "0.05", "0.1", "1", "10", "100"]
+)
 
 # The sweep's inputs live in the `pipeline` code location; here they are referenced.
 UPSTREAM = [dg.AssetSpec("diffusion_checkpoint"), dg.AssetSpec("mappo_critic")]
@@ -42,7 +47,12 @@ class LambdaSweepConfig(EdgeConfig):
 
     OP: ClassVar[str] = "lambda_sweep"
 
-    scenario: str = Field("ring", description="Validation scenario (name or YAML path).")
+    scenarios: list[str] = Field(
+        ["ring", "convoy"],
+        min_length=1,
+        description="Validation scenarios (names or YAML paths), never 'paper'; lambda is "
+        "chosen over all of them.",
+    )
     # Shared with guided_plans: PlanningConfig's defaults (pipeline/defaults.py).
     repeats: int = library_field(PlanningConfig, "repeats", ge=1)
     guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
@@ -53,7 +63,15 @@ class LambdaSweepConfig(EdgeConfig):
         ge=0,
         description="Clip each state's guide term to this norm; 0: off.",
     )
+    guidance_space: str = library_field(PlanningConfig, "guidance.space")
+    ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
     seed: int = Field(1, ge=0, description="Seed of the shared noise (the same for every lambda).")
+
+    @pydantic.field_validator("guidance_space")
+    @classmethod
+    def _known_space(cls, space: str) -> str:
+        return known_space(space)
+
     torch_threads: int = Field(
         1,
         ge=1,
@@ -63,30 +81,39 @@ class LambdaSweepConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="2",  # 2: records the settings every partition of one sweep must share
+    code_version="3",  # 3: the guidance space (issue 14)
     group_name=GROUP,
     partitions_def=LAMBDAS,
     kinds={"pytorch", "parquet", "mlflow"},
     owners=["team:mrdiff"],
     deps=UPSTREAM,
-    description="Metric rows (R_agent, R_obs, ...) of the validation scenario planned with "
+    description="Metric rows (R_agent, R_obs, ...) of the validation scenarios planned with "
     "value guidance at this partition's lambda; lambda 0 is the baseline.",
 )
 def lambda_sweep(
     context: dg.AssetExecutionContext, config: LambdaSweepConfig, mlflow: MlflowTracking
 ) -> dg.Output:
     scale = float(context.partition_key)
-    (scenario,), mazes = checked_scenarios([config.scenario], op="lambda_sweep", field="scenario")
-    if scenario.name == "paper":
-        accepted = "guidance is chosen on a validation scenario (e.g. 'ring'), never on 'paper'"
-        raise field_error("lambda_sweep", "scenario", config.scenario, accepted)
+    scenarios, mazes = checked_scenarios(config.scenarios, op="lambda_sweep", field="scenarios")
+    for entry, scenario in zip(config.scenarios, scenarios, strict=True):
+        if scenario.name == "paper":
+            accepted = (
+                "guidance is chosen on validation scenarios (e.g. 'ring', 'convoy'), never "
+                "on 'paper'"
+            )
+            raise field_error("lambda_sweep", "scenarios", entry, accepted)
     planning = config.library(
         lambda: PlanningConfig(
             methods=("guided",),
             repeats=config.repeats,
             guidance=GuidanceConfig(
-                scale=scale, window=config.guidance_window, max_gradient=config.max_gradient or None
+                scale=scale,
+                window=config.guidance_window,
+                max_gradient=config.max_gradient or None,
+                space=config.guidance_space,
+                ascent_steps=config.ascent_steps,
             ),
+            clearance_scale=0.0,
             seed=config.seed,
             torch_threads=config.torch_threads,
         )
@@ -95,19 +122,23 @@ def lambda_sweep(
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
         critic = critic_from_state(load_upstream(context, "mappo_critic"))
-        plans = plan_scenario(model, critic, scenario, planning, mazes[scenario.name])
+        plans = pd.concat(
+            [plan_scenario(model, critic, s, planning, mazes[s.name]) for s in scenarios],
+            ignore_index=True,
+        )
         metrics = evaluate_plans(plans).assign(guidance_scale=scale)
-        means = metrics[["r_agent", "r_obs", "plan_seconds"]].mean()
-        log(0, {f"{name}_mean": float(value) for name, value in means.items()})
-        metadata = {f"{k}_mean": float(v) for k, v in means.items()}
+        means = metrics.groupby("scenario")[["r_agent", "r_obs", "plan_seconds"]].mean()
+        flat = {f"{s}.{k}_mean": float(v) for s, row in means.iterrows() for k, v in row.items()}
+        log(0, flat)
+        metadata = flat
         return StageResult(value=metrics, metadata={**metadata, "settings": settings})
 
     # What every partition of one sweep must share (the summary checks it; threads do not
     # change the plans' meaning).
     settings = {
         **config.model_dump(exclude={"torch_threads"}),
-        "scenario_definition": dataclasses.asdict(scenario),
-        "maze_digest": maze_digest(mazes[scenario.name]),
+        "scenario_definitions": [dataclasses.asdict(s) for s in scenarios],
+        "maze_digests": {name: maze_digest(maze) for name, maze in mazes.items()},
     }
     # The partition's lambda is part of the config, hence of the cache key.
     params = {**settings, "torch_threads": config.torch_threads, "guidance_scale": scale}
@@ -153,7 +184,7 @@ def check_one_sweep(partitions: dict[str, PartitionEntry]) -> None:
     if odd:
         raise StoreError(
             f"lambda_sweep partitions {odd} were planned with other settings than partition "
-            f"'0' ({reference['scenario']!r}, repeats {reference['repeats']}, seed "
+            f"'0' ({reference['scenarios']!r}, repeats {reference['repeats']}, seed "
             f"{reference['seed']}); rerun them with the same config: "
             f"python -m pipeline.sweeps --partitions {','.join(odd)} -c <the sweep's config>"
         )
@@ -168,7 +199,7 @@ class SweepSummaryConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",  # 2: one curve per validation scenario (issue 14)
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     owners=["team:mrdiff"],
@@ -192,17 +223,18 @@ def lambda_sweep_summary(
         )
         summary = summarise_sweep(metrics)
         chosen = choose_guidance_scale(summary, max_obs_rise=config.max_obs_rise)
-        for step, row in enumerate(summary.itertuples()):
-            log(
-                step,
-                {
-                    "lambda": row.guidance_scale,
-                    "r_agent_mean": row.r_agent_mean,
-                    "r_obs_mean": row.r_obs_mean,
-                },
-            )
-        scenario = metrics.scenario.iloc[0]
-        title = f"scenario {scenario!r}: rates against lambda, mean +- std"
+        for scenario, rows in summary.groupby("scenario"):  # one curve per scenario
+            for step, row in enumerate(rows.itertuples()):
+                log(
+                    step,
+                    {
+                        f"{scenario}.lambda": row.guidance_scale,
+                        f"{scenario}.r_agent_mean": row.r_agent_mean,
+                        f"{scenario}.r_obs_mean": row.r_obs_mean,
+                    },
+                )
+        names = ", ".join(repr(s) for s in summary.scenario.unique())
+        title = f"scenarios {names}: rates against lambda, mean +- std"
         figure = plot_sweep(summary, chosen=chosen, title=title)
         return StageResult(
             value=summary,
@@ -218,11 +250,15 @@ def lambda_sweep_summary(
 
 
 def sweep_markdown(summary: pd.DataFrame, chosen: float) -> str:
-    lines = ["| lambda | R_agent % | delta | R_obs % | delta |", "|---|---|---|---|---|"]
+    lines = [
+        "| scenario | lambda | R_agent % | delta | R_obs % | delta |",
+        "|---|---|---|---|---|---|",
+    ]
     for row in summary.itertuples():
         mark = " (chosen)" if row.guidance_scale == chosen else ""
         lines.append(
-            f"| {row.guidance_scale:g}{mark} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
+            f"| {row.scenario} | {row.guidance_scale:g}{mark} "
+            f"| {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
             f"| {row.r_agent_delta:+.1f} | {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
             f"| {row.r_obs_delta:+.1f} |"
         )
