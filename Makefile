@@ -52,8 +52,9 @@ rerun-stale: install
 	$(VENV)/bin/dagster asset materialize -m pipeline --select "$$selection" \
 		-c $(PROFILE) || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
-# The lambda sweep on the validation scenario: every partition of lambda_sweep as its own run,
-# one per core at a time, then lambda_sweep_summary (needs diffusion_checkpoint, mappo_critic).
+# The lambda sweep on the validation scenarios (ring, convoy): every partition of lambda_sweep
+# as its own run, one per core at a time, then lambda_sweep_summary (needs
+# diffusion_checkpoint, mappo_critic).
 sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.sweeps
