@@ -119,7 +119,11 @@ class JointGuide:
         self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)
         self.offsets = None if offsets is None else torch.as_tensor(offsets, dtype=torch.float32)
         self.guided_below = round(config.window * model.config.n_steps)
-        self.space = config.space  # read by the sampler: which sample the guide is given
+
+    @property
+    def space(self) -> str:
+        """Read by the sampler: which sample the guide is given (x_t or the clean plan)."""
+        return self.config.space
 
     def objective(self, x: torch.Tensor) -> torch.Tensor:
         """lambda V(X) + clearance_scale C(X), summed over repeats, of x [R * N, H, state]."""

@@ -371,7 +371,6 @@ def choose_guidance_scale(summary: pd.DataFrame, *, max_obs_rise: float) -> floa
     that lower R_agent on every scenario with an R_obs rise within max_obs_rise points on
     every one (the criterion of docs/decisions.md); the smaller lambda on a tie; 0 when no
     lambda qualifies."""
-    summary = summary.assign(scenario=summary.get("scenario", "validation"))
     fine = (summary.r_obs_delta <= max_obs_rise) & (summary.r_agent_delta < 0)
     per_scale = summary.assign(fine=fine).groupby("guidance_scale")
     allowed = per_scale.fine.all()

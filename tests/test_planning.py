@@ -93,49 +93,42 @@ def test_value_gradient_equals_the_hand_derivative():
     assert block_dim(n) == 12
 
 
-def test_one_guided_step_is_mu_plus_lambda_sigma_gradient():
-    model, n, t = _model(), 4, 5
-    critic = _formation_x_critic(n)
+def _one_reverse_step(config: GuidanceConfig, t: int):
+    """One reverse step of 4 robots with and without a guide of the linear critic, from the
+    same x_t and noise: (guide, x_t, plain, guided, mask of the generated entries)."""
+    model, n = _model(), 4
     guide = JointGuide(
         model,
-        GuidanceConfig(scale=3.0, window=1.0, space="noisy", ascent_steps=1),
-        n_robots=n,
-        critic=critic,
-        target=torch.zeros(2),
-        offsets=torch.zeros(n, 2),
-    )
-    starts, goals = torch.randn(n, 2), torch.randn(n, 2)
-    cond = model.condition(starts, goals)
-    x = model.inpaint(torch.randn(n, HORIZON, 4), cond)
-    noise = torch.randn_like(x)
-    plain = model.reverse_step(x, t, cond, noise)
-    guided = model.reverse_step(x, t, cond, noise, guide)
-    expected = model.schedule.posterior_variance[t] * guide(x, t)
-    free = model._free_mask().bool().expand_as(x)
-    torch.testing.assert_close((guided - plain)[free], expected[free])
-    torch.testing.assert_close(guided[~free], plain[~free])  # re-inpainted
-
-
-def test_a_clean_space_step_shifts_the_predicted_plan_by_lambda_gradient():
-    model, n, t = _model(), 4, 5
-    guide = JointGuide(
-        model,
-        GuidanceConfig(scale=3.0, window=1.0, space="clean"),
+        config,
         n_robots=n,
         critic=_formation_x_critic(n),
         target=torch.zeros(2),
         offsets=torch.zeros(n, 2),
     )
-    starts, goals = torch.randn(n, 2), torch.randn(n, 2)
-    cond = model.condition(starts, goals)
+    cond = model.condition(torch.randn(n, 2), torch.randn(n, 2))
     x = model.inpaint(torch.randn(n, HORIZON, 4), cond)
     noise = torch.randn_like(x)
     plain = model.reverse_step(x, t, cond, noise)
     guided = model.reverse_step(x, t, cond, noise, guide)
+    return guide, x, plain, guided, model._free_mask().bool().expand_as(x)
+
+
+def test_one_guided_step_is_mu_plus_lambda_sigma_gradient():
+    t = 5
+    config = GuidanceConfig(scale=3.0, window=1.0, space="noisy", ascent_steps=1)
+    guide, x, plain, guided, free = _one_reverse_step(config, t)
+    expected = guide.model.schedule.posterior_variance[t] * guide(x, t)
+    torch.testing.assert_close((guided - plain)[free], expected[free])
+    torch.testing.assert_close(guided[~free], plain[~free])  # re-inpainted
+
+
+def test_a_clean_space_step_shifts_the_predicted_plan_by_lambda_gradient():
+    t = 5
+    config = GuidanceConfig(scale=3.0, window=1.0, space="clean")
+    guide, x, plain, guided, free = _one_reverse_step(config, t)
     # The linear critic's gradient is the same at every plan, so the shift of tau_0 is
     # guide(x) and the mean moves by the posterior's tau_0 coefficient times it (no Sigma_t).
-    expected = model.schedule.coef_x0[t] * guide(x, t)
-    free = model._free_mask().bool().expand_as(x)
+    expected = guide.model.schedule.coef_x0[t] * guide(x, t)
     torch.testing.assert_close((guided - plain)[free], expected[free])
     torch.testing.assert_close(guided[~free], plain[~free])
     # Why: late in the paper's 256 cosine steps the mean's guide term, Sigma_t, is ~200x

@@ -291,13 +291,12 @@ class TrajectoryDiffusion:
         tt = torch.full((len(x),), t, dtype=torch.long)
         eps = self.predict_noise(x, tt, cond)
         gradient, x0_guide = None, None
-
-        def clean_guide(x0: torch.Tensor) -> torch.Tensor:
-            # The guide sees the predicted clean plan, ends inpainted as in the final plan.
-            return _with_grad(guide, self.inpaint(x0, cond), t)
-
         if guide is not None and getattr(guide, "space", "noisy") == "clean":
-            x0_guide = clean_guide
+
+            def x0_guide(x0: torch.Tensor) -> torch.Tensor:
+                # The guide sees the predicted clean plan, ends inpainted as in the final plan.
+                return _with_grad(guide, self.inpaint(x0, cond), t)
+
         elif guide is not None:
             gradient = _with_grad(guide, x, t)
         step = self.schedule.step(

@@ -130,8 +130,7 @@ def lambda_sweep(
         means = metrics.groupby("scenario")[["r_agent", "r_obs", "plan_seconds"]].mean()
         flat = {f"{s}.{k}_mean": float(v) for s, row in means.iterrows() for k, v in row.items()}
         log(0, flat)
-        metadata = flat
-        return StageResult(value=metrics, metadata={**metadata, "settings": settings})
+        return StageResult(value=metrics, metadata={**flat, "settings": settings})
 
     # What every partition of one sweep must share (the summary checks it; threads do not
     # change the plans' meaning).
