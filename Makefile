@@ -52,9 +52,9 @@ rerun-stale: install
 	$(VENV)/bin/dagster asset materialize -m pipeline --select "$$selection" \
 		-c $(PROFILE) || status=$$?; $(PY) -m pipeline.summary; exit $$status
 
-# The lambda sweep on the validation scenarios (ring, convoy): every partition of lambda_sweep
-# as its own run, one per core at a time, then lambda_sweep_summary (needs
-# diffusion_checkpoint, mappo_critic).
+# The lambda sweep on the validation scenarios (ring, convoy, convoy8, convoy16): every
+# partition of lambda_sweep as its own run, one per core at a time, then
+# lambda_sweep_summary (needs diffusion_checkpoint, mappo_critic).
 sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.sweeps
@@ -78,4 +78,6 @@ bench: install
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
 	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans
 	$(PY) benchmarks/guidance_anatomy.py   # needs diffusion_checkpoint and mappo_critic
+	$(PY) benchmarks/planning_scale.py   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) benchmarks/team_tradeoff.py   # needs lambda_sweep_summary (make sweep)
 	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans

@@ -11,8 +11,13 @@ Each seed costs one diffusion and one MAPPO training (about 13 min on a quiet 2-
 a seed already materialised with the same code and config is a cache hit. The first seed is
 materialised again last (a cache hit), so the home's latest assets are the profile's own.
 
+The joint and the set critic side by side at N = 4 (issue 17's equivalence) are two runs:
+`--critic joint --scenarios paper` and `--critic set --scenarios paper`; each row also gives
+the seed's MAPPO team's 4-robot formation error.
+
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/seed_robustness.py
-     [--seeds 0 1 2] [-c configs/paper.yaml] [--out docs/seed_robustness.png]
+     [--seeds 0 1 2] [-c configs/paper.yaml] [--critic set] [--scenarios paper]
+     [--out docs/seed_robustness.png]
 """
 
 from __future__ import annotations
@@ -47,6 +52,18 @@ def seeded_config(profile: dict, seed: int) -> dict:
     return config
 
 
+def with_overrides(profile: dict, critic: str | None, scenarios: list[str] | None) -> dict:
+    """The profile with mappo_critic's critic and guided_plans' scenarios replaced (None:
+    the profile's own)."""
+    config = json.loads(json.dumps(profile))
+    ops = config.setdefault("ops", {})
+    if critic is not None:
+        ops.setdefault("mappo_critic", {}).setdefault("config", {})["critic"] = critic
+    if scenarios is not None:
+        ops.setdefault("guided_plans", {}).setdefault("config", {})["scenarios"] = scenarios
+    return config
+
+
 def materialise(profile: dict, seed: int) -> None:
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as handle:
         yaml.safe_dump(seeded_config(profile, seed), handle)
@@ -59,6 +76,8 @@ def materialise(profile: dict, seed: int) -> None:
 def seed_rows(seed: int) -> list[dict]:
     with dg.DagsterInstance.get() as instance:
         metrics = load_latest(instance, "metric_table")
+        team = load_latest(instance, "mappo_critic")
+    formation = float(team["evaluation"]["formation_error"])
     summary = summarise(metrics)
     worst_wall = metrics.groupby(["scenario", "method"]).in_wall_pct.max()
     rows = []
@@ -68,6 +87,8 @@ def seed_rows(seed: int) -> list[dict]:
         rows.append(
             {
                 "seed": seed,
+                "critic": team["config"].get("critic", "joint"),
+                "formation_error_m": formation,
                 "scenario": row.scenario,
                 "method": row.method,
                 "baseline_r_agent": float(base.r_agent_mean.iloc[0]),
@@ -133,9 +154,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("-c", "--config", default="configs/paper.yaml")
+    parser.add_argument("--critic", choices=["joint", "set"], help="mappo_critic's critic")
+    parser.add_argument("--scenarios", nargs="+", help="guided_plans' scenarios")
     parser.add_argument("--out", type=Path, default=Path("seed_robustness.png"))
     args = parser.parse_args()
-    profile = yaml.safe_load(Path(args.config).read_text())
+    profile = with_overrides(
+        yaml.safe_load(Path(args.config).read_text()), args.critic, args.scenarios
+    )
     rows = []
     for seed in args.seeds:
         materialise(profile, seed)
@@ -143,12 +168,13 @@ def main() -> None:
     if len(args.seeds) > 1:
         materialise(profile, args.seeds[0])  # the home's latest is the first seed again
     print(
-        "seed  scenario  method            baseline  R_agent delta [95 % CI]   R_obs delta"
-        "   path   robots in a wall (worst repeat)"
+        "seed  critic  formation m  scenario  method            baseline  R_agent delta [95 % CI]"
+        "   R_obs delta   path   robots in a wall (worst repeat)"
     )
     for r in rows:
         print(
-            f"{r['seed']:>4}  {r['scenario']:<8}  {r['method']:<16}  {r['baseline_r_agent']:6.1f}"
+            f"{r['seed']:>4}  {r['critic']:<6}  {r['formation_error_m']:11.2f}  "
+            f"{r['scenario']:<8}  {r['method']:<16}  {r['baseline_r_agent']:6.1f}"
             f"   {r['r_agent_delta']:+6.1f}"
             f" [{r['r_agent_ci_low']:+.1f}, {r['r_agent_ci_high']:+.1f}]"
             f"   {r['r_obs_delta']:+5.1f}   {r['path_change']:+.1%}   {r['in_wall_pct_max']:.0f} %"
@@ -163,6 +189,12 @@ def main() -> None:
         )
     plot(rows, args.out)
     print(f"figure: {args.out}")
+    formation = [r["formation_error_m"] for r in rows if r["method"] == rows[0]["method"]]
+    if len(formation) > 1:
+        print(
+            f"4-robot formation error over {len(formation)} seeds: {np.mean(formation):.2f} +- "
+            f"{np.std(formation, ddof=1):.2f} m"
+        )
     print(json.dumps({"config": args.config, "rows": rows, "over_seeds": summary}))
 
 

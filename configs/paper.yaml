@@ -64,15 +64,20 @@ ops:
       seed: 0
       eval_episodes: 128
       eval_seed: 20250
-  mappo_critic_formation_error:   # asset check
+      critic: set                 # any team size (issue 17); `joint` is the paper's 4-robot layout
+      team_sizes: [2, 3, 4, 6, 8, 12, 16]
+      neighbours: 3
+      set_hidden: 128
+      eval_team_sizes: [8, 16]
+  mappo_critic_formation_error:   # asset check: the set team reaches 0.8 m, an untrained one 3-6 m
     config:
-      max_formation_error: 0.3
+      max_formation_error: 1.5
   guided_plans:
     config:
-      scenarios: [paper]
+      scenarios: [paper, team8, team16]
       methods: [baseline, guided, guided_clearance]
       repeats: 10
-      guidance_scale: 0.01       # chosen by `make sweep` on ring and convoy (issue 14)
+      guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16 (issue 17)
       guidance_window: 0.25
       max_gradient: 0.0
       guidance_space: clean

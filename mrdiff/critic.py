@@ -1,10 +1,11 @@
 """The MAPPO critic V_phi as a plain torch module, and V(X) of a joint trajectory X.
 
 The critic is rebuilt from the dict `mrdiff.rl.mappo.train_mappo` stores (the critic's
-state dict plus the config), so the guide needs neither the actor nor the env. Its input
-is `mrdiff.joint_state.joint_state`, the function the env's `state()` uses; on a diffusion
-trajectory the velocities come from finite differences of the positions over the control
-period.
+state dict plus the config), so the guide needs neither the actor nor the env. The joint
+critic's input is `mrdiff.joint_state.joint_state`, the function the env's `state()` uses;
+the set critic (mrdiff/set_critic.py, any team size) reads `team_state`. Both are called
+through `state_value(positions, velocities, target, offsets)`; on a diffusion trajectory
+the velocities come from finite differences of the positions over the control period.
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ from torch import nn
 
 from mrdiff.joint_state import joint_state, joint_state_dim
 from mrdiff.rl.ppo import _mlp
+from mrdiff.set_critic import SetCritic
 from mrdiff.sim.car import SimConfig
 
 __all__ = [
     "Critic",
+    "AnyCritic",
     "critic_from_state",
     "finite_difference_velocities",
     "trajectory_value",
@@ -48,6 +51,13 @@ class Critic(nn.Module):
         self.state_dim = joint_state_dim(n_agents)
         self.net = _mlp(self.state_dim, 1, hidden, out_gain=1.0)
 
+    def check_team(self, n_robots: int) -> None:
+        if n_robots != self.n_agents:
+            raise ValueError(
+                f"the critic was trained for {self.n_agents} robots; this plan has {n_robots} "
+                "(the set critic, mappo_critic's `critic: set`, takes any team size)"
+            )
+
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         if state.shape[-1] != self.state_dim:
             raise ValueError(
@@ -70,9 +80,18 @@ class Critic(nn.Module):
         return state.to(next(self.parameters()).dtype)
 
 
-def critic_from_state(stored: dict) -> Critic:
-    """The trained critic (eval mode) from `train_mappo`'s dict."""
-    critic = Critic(stored["dims"]["n_agents"], hidden=stored["config"]["ppo"]["hidden"])
+AnyCritic = Critic | SetCritic
+"""Either critic: both have check_team(n) and state_value(positions, velocities, target,
+offsets)."""
+
+
+def critic_from_state(stored: dict) -> AnyCritic:
+    """The trained critic (eval mode) from `train_mappo`'s dict: joint or set, as trained."""
+    config = stored["config"]
+    if config.get("critic", "joint") == "set":
+        critic = SetCritic(hidden=config["set_hidden"])
+    else:
+        critic = Critic(stored["dims"]["n_agents"], hidden=config["ppo"]["hidden"])
     critic.net.load_state_dict(stored["critic_state_dict"])
     return critic.eval()
 
@@ -97,7 +116,7 @@ def finite_difference_velocities(
 
 
 def trajectory_value(
-    critic: Critic,
+    critic: AnyCritic,
     positions: torch.Tensor,
     target: torch.Tensor,
     offsets: torch.Tensor,
@@ -120,24 +139,20 @@ def trajectory_value(
             f"positions must be [..., N, H, 2] (slice x, y off the state), got "
             f"{tuple(positions.shape)}"
         )
-    if positions.shape[-3] != critic.n_agents:
-        raise ValueError(
-            f"critic was trained for {critic.n_agents} robots, positions hold {positions.shape[-3]}"
-        )
+    critic.check_team(positions.shape[-3])
     velocities = finite_difference_velocities(positions, control_period)
-    # joint_state wants robots on dim -2: [..., H, N, 2]; the target broadcasts over H.
-    states = joint_state(
+    # The state wants robots on dim -2: [..., H, N, 2]; the target broadcasts over H.
+    values = critic.state_value(
         positions.transpose(-2, -3),
         velocities.transpose(-2, -3),
         target.to(positions)[..., None, :],
         offsets.to(positions),
-    )
-    values = critic(critic._cast(states))  # [..., H]
+    )  # [..., H]
     return values.mean(-1) if reduction == "mean" else values.sum(-1)
 
 
 def value_field(
-    critic: Critic,
+    critic: AnyCritic,
     positions: np.ndarray,
     robot: int,
     target: np.ndarray,
@@ -234,7 +249,7 @@ def _f32(array: np.ndarray) -> torch.Tensor:
 
 
 def overlap_preference(
-    critic: Critic, offsets: np.ndarray, *, count: int = 1000, seed: int = 0
+    critic: AnyCritic, offsets: np.ndarray, *, count: int = 1000, seed: int = 0
 ) -> float:
     """Share of `overlap_pairs` samples where V(formation) > V(two robots overlapping)."""
     pairs = overlap_pairs(count, offsets, np.random.default_rng(seed))
@@ -246,7 +261,7 @@ def overlap_preference(
 
 
 def separation_rates(
-    critic: Critic, offsets: np.ndarray, *, count: int = 1000, seed: int = 0, gap: float = 0.3
+    critic: AnyCritic, offsets: np.ndarray, *, count: int = 1000, seed: int = 0, gap: float = 0.3
 ) -> dict:
     """How grad V acts on the `drifted_pairs` (robots i, j `gap` apart).
 

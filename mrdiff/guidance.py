@@ -22,7 +22,7 @@ from typing import Literal, get_args
 
 import torch
 
-from mrdiff.critic import Critic, trajectory_value
+from mrdiff.critic import AnyCritic, trajectory_value
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.maze import Maze
 
@@ -33,12 +33,14 @@ GuidanceSpace = Literal["noisy", "clean"]
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """How the reverse process is steered; chosen on the validation scenarios `ring` and
-    `convoy`, never on `paper` (docs/decisions.md, issue 14)."""
+    """How the reverse process is steered; chosen on the validation scenarios `ring`,
+    `convoy`, `convoy8` and `convoy16`, never on a test scenario (docs/decisions.md, issues
+    14 and 17)."""
 
-    scale: float = 0.01
-    """lambda: weight of grad V in the guide term (chosen by `make sweep` on `ring` and
-    `convoy` in the clean space; the noisy space needs ~1e3-1e4x more, as Sigma_t scales it)."""
+    scale: float = 0.005
+    """lambda: weight of grad V in the guide term (chosen by `make sweep` on `ring`,
+    `convoy`, `convoy8` and `convoy16` for the set critic, in the clean space; the noisy space
+    needs ~1e3-1e4x more, as Sigma_t scales it)."""
     window: float = 0.25
     """Share of the reverse steps that are guided, the last (least noisy) ones, as MPD does:
     step t is guided when t < window * T (1: every step). In the clean space 0.1, 0.25 and 1
@@ -101,7 +103,7 @@ class JointGuide:
         config: GuidanceConfig,
         *,
         n_robots: int,
-        critic: Critic | None = None,
+        critic: AnyCritic | None = None,
         target: torch.Tensor | None = None,
         offsets: torch.Tensor | None = None,
         maze: Maze | None = None,
@@ -110,10 +112,8 @@ class JointGuide:
             raise ValueError("value guidance (scale > 0) needs the critic, target and offsets")
         if config.clearance_scale > 0 and maze is None:
             raise ValueError("clearance guidance (clearance_scale > 0) needs the maze")
-        if critic is not None and critic.n_agents != n_robots:
-            raise ValueError(
-                f"the critic was trained for {critic.n_agents} robots; this plan has {n_robots}"
-            )
+        if critic is not None:
+            critic.check_team(n_robots)
         self.model, self.config, self.n_robots = model, config, n_robots
         self.critic, self.maze = critic, maze
         self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)

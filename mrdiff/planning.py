@@ -23,7 +23,7 @@ import pyarrow as pa
 import torch
 import yaml
 
-from mrdiff.critic import Critic
+from mrdiff.critic import AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
@@ -48,6 +48,7 @@ __all__ = [
     "PLAN_SCHEMA",
     "sweep_summary",
     "choose_guidance_scale",
+    "TEST_SCENARIOS",
 ]
 
 Method = Literal["baseline", "guided", "guided_clearance"]
@@ -60,6 +61,11 @@ PLAN_SCHEMA = pa.schema(
 )
 """guided_plans (DESIGN section 3) plus the robot's goal and the method's planning time
 per repeat (its batch's wall time / repeats), which metric_table reads."""
+
+
+TEST_SCENARIOS = ("paper", "team8", "team16")
+"""The shipped scenarios results are reported on; guidance is never chosen on them (their
+validation variants are `convoy`, `convoy8` and `convoy16`, with `ring`)."""
 
 
 class ScenarioError(ValueError):
@@ -183,7 +189,7 @@ class PlanningConfig:
 
 def plan_scenario(
     model: TrajectoryDiffusion,
-    critic: Critic | None,
+    critic: AnyCritic | None,
     scenario: Scenario,
     config: PlanningConfig,
     maze: Maze | None = None,

@@ -255,7 +255,10 @@ class MlflowTracking(dg.ConfigurableResource):
             tracked.log_params(flatten_params(params))
             datasets = dataset_inputs(inputs)
             if datasets:
-                client.log_inputs(run_id, datasets=datasets)
+                # A sqlite store checks, then inserts, each dataset row: two processes logging
+                # the same upstream at once (sweep partitions) collide on its unique key.
+                with _sqlite_lock(self.resolved_uri()):
+                    client.log_inputs(run_id, datasets=datasets)
             yield tracked
             tracked.flush()
         except BaseException as exc:

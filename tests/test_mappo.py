@@ -28,7 +28,7 @@ from mrdiff.rl.mappo import (
 )
 
 OFFSETS = np.asarray(PAPER_OFFSETS)
-PAPER = MappoConfig()
+PAPER = dataclasses.replace(MappoConfig(), critic="joint")  # the set critic: test_set_critic
 # A small budget (~20 s here): enough for the critic to learn that formation pays.
 SMALL = dataclasses.replace(
     PAPER,

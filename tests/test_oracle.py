@@ -64,3 +64,24 @@ def test_the_validation_variant_of_paper_shares_its_route_from_other_places():
         load_maze("paper"), convoy.starts(), convoy.goals(), horizon=176, timing="span"
     )
     assert metrics["r_agent"] >= 40.0
+
+
+@pytest.mark.parametrize("name, variant", [("team8", "convoy8"), ("team16", "convoy16")])
+def test_the_team_scenarios_and_their_validation_variants(name, variant):
+    """issue 17: 8 and 16 robots about 1.5 m apart on `paper`'s shared route, and for each a
+    validation variant of the same size from other places whose oracle interferes too."""
+    team, other = load_scenario(name), load_scenario(variant)
+    assert team.n_robots == other.n_robots == int(name.removeprefix("team"))
+    assert team.maze == other.maze == "paper"
+    maze = load_maze("paper")
+    for scenario in (team, other):
+        scenario.validate(maze)
+        places = np.asarray(scenario.offsets)
+        gaps = np.linalg.norm(places[:, None] - places[None], axis=-1) + np.eye(len(places)) * 9
+        assert gaps.min() == pytest.approx(1.5, abs=0.01)
+        metrics = oracle_metrics(
+            maze, scenario.starts(), scenario.goals(), horizon=176, timing="span"
+        )
+        assert metrics["r_agent"] >= 40.0
+    for ours, theirs in ((other.starts(), team.starts()), (other.goals(), team.goals())):
+        assert np.linalg.norm(ours[:, None] - theirs[None], axis=-1).min() > 0.3

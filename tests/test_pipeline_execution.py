@@ -70,12 +70,12 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     executed = load_latest(instance, "executed_plans")
     keys = ["scenario", "method", "repeat", "agent", "t"]
     joined = plans.merge(executed, on=keys, suffixes=("_plan", ""), validate="one_to_one")
-    assert len(joined) == len(plans) == len(executed) == 3 * 2 * 4 * 176
+    assert len(joined) == len(plans) == len(executed) == 3 * 2 * (4 + 8 + 16) * 176
     np.testing.assert_array_equal(joined.plan_x, joined.x_plan)  # each car drove its own plan
     assert (executed[executed.t == 0].tracking_error_m < 0.01).all()  # placed at the start
     table = load_latest(instance, "execution_table")
     metrics = load_latest(instance, "metric_table")
-    assert len(table) == 3 * 2
+    assert len(table) == 3 * 2 * 3  # methods x repeats x scenarios
     planned = table.merge(metrics, on=["scenario", "method", "repeat"], suffixes=("", "_m"))
     np.testing.assert_allclose(planned.r_agent_planned, planned.r_agent_m)
     for column in ("car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
@@ -95,7 +95,7 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     )
     logged = {a.path for a in client.list_artifacts(run_id, "figures")}
     gif = meta["gif_artifact"].value
-    assert {"figures/executed_paper.png", gif} <= logged
+    assert {"figures/executed_paper.png", "figures/executed_team16.png", gif} <= logged
     assert gif == "figures/execution_paper_baseline_r0.gif"
     with open(meta["gif"].value, "rb") as f:
         assert f.read(6) == b"GIF89a"
@@ -105,6 +105,7 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
         materialisation(first, "execution_table")["figure_execution_paper"].value
     )
     assert "| paper | guided |" in summary and "car-car contact %" in summary
+    assert "| team16 | guided |" in summary
     checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
     assert checks["tracking_error"] and checks["goal_reach"]
 

@@ -2,6 +2,7 @@
 
 import dagster as dg
 import numpy as np
+import pytest
 import torch
 from mlflow import MlflowClient
 
@@ -17,7 +18,8 @@ from pipeline.tracking import MlflowTracking
 
 ASSETS = [mappo_critic, mappo_formation_error]
 # A tiny profile (a few seconds): an untrained team, so the check's threshold is lifted.
-TINY = {"total_steps": 8 * 4 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
+# The set critic trains 7 team sizes, one copy each here: 51 rows a step, 3 updates.
+TINY = {"total_steps": 51 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
 TINY |= {"eval_episodes": 4, "hidden": 32}
 CHECK = {"max_formation_error": 100.0}
 
@@ -55,8 +57,10 @@ def test_materialise_track_cache_and_load_the_critic(instance):
     params = client.get_run(run_id).data.params
     assert params["ppo.total_steps"] == str(TINY["total_steps"])
     assert params["env.target_distance"] == "[2.0, 35.0]"
-    history = client.get_metric_history(run_id, "formation_distance_robot_3")
+    # The set critic (the default) logs each team size's formation error.
+    history = client.get_metric_history(run_id, "formation_error_n4")
     assert 1 <= len(history) <= 3
+    assert meta(first, "critic") == "set" and meta(first, "eval_formation_error_n16_m") > 0
     artifacts = {a.path for a in client.list_artifacts(run_id, "figures")}
     assert "figures/value_gradient.png" in artifacts
 
@@ -79,14 +83,26 @@ def test_materialise_track_cache_and_load_the_critic(instance):
     assert meta(third, "cache_hit") is False
 
 
-def test_stored_critic_loads_with_weights_only(instance):
-    run(instance)
+@pytest.mark.parametrize(
+    "critic, dims",
+    [
+        # The set critic: 3 nearest neighbours (6 + 5 x 3 + 2), 16 padded rows of 9 features.
+        ("set", {"obs": 23, "critic": 144, "act": 2, "n_agents": None}),
+        # The joint critic of 4 robots: block 12 + action 2 + one-hot id 4, joint state 48.
+        ("joint", {"obs": 18, "critic": 48, "act": 2, "n_agents": 4}),
+    ],
+)
+def test_stored_critic_loads_with_weights_only(instance, critic, dims):
+    run(instance, critic=critic)
     (version_dir,) = [
         p for p in (home.store_root() / "mappo_critic").iterdir() if not p.name.startswith(".")
     ]
     stored = torch.load(version_dir / "value.pt", weights_only=True)
-    assert stored["dims"] == {"obs": 18, "critic": 48, "act": 2, "n_agents": 4}
+    assert stored["dims"] == dims
     assert np.shape(stored["offsets"]) == (4, 2)
+    assert (
+        type(critic_from_state(stored)).__name__ == {"set": "SetCritic", "joint": "Critic"}[critic]
+    )
 
 
 def test_check_fails_above_its_threshold():

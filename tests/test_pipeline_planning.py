@@ -45,18 +45,19 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     plans = load_latest(instance, "guided_plans")
     metrics = load_latest(instance, "metric_table")
     assert set(plans.method) == {"baseline", "guided", "guided_clearance"}
-    assert len(plans) == 3 * 2 * 4 * 176  # methods x repeats x robots x H
-    assert len(metrics) == 3 * 2 and (metrics.goal_error_m < 1e-4).all()
+    # methods x repeats x robots (paper, team8, team16) x H
+    assert len(plans) == 3 * 2 * (4 + 8 + 16) * 176
+    assert len(metrics) == 3 * 2 * 3 and (metrics.goal_error_m < 1e-4).all()
     (table,) = first.asset_materializations_for_node("metric_table")
-    assert "| paper | guided |" in table.metadata["table_summary"].value
-    assert "data:image/png;base64," in table.metadata["figure_rates_paper"].value
+    for name in ("paper", "team8", "team16"):
+        assert f"| {name} | guided |" in table.metadata["table_summary"].value
+        assert "data:image/png;base64," in table.metadata[f"figure_rates_{name}"].value
     # MLflow holds the metric summary of the metric_table run.
     client = MlflowClient(tracking_uri=home.mlflow_tracking_uri())
     run_id = table.metadata["mlflow_run_id"].value
     logged = client.get_run(run_id).data.metrics
-    assert logged["paper.baseline.r_agent_mean"] == pytest.approx(
-        metrics[metrics.method == "baseline"].r_agent.mean()
-    )
+    paper_baseline = metrics[(metrics.scenario == "paper") & (metrics.method == "baseline")]
+    assert logged["paper.baseline.r_agent_mean"] == pytest.approx(paper_baseline.r_agent.mean())
     # Changing lambda recomputes guided_plans and metric_table only.
     second = run(instance, guidance_scale=3.0)
     assert second.success
@@ -89,3 +90,26 @@ def test_an_edited_scenario_file_is_replanned(instance, tmp_path):
     plans = load_latest(instance, "guided_plans")
     assert set(plans.scenario) == {"mine"}
     assert plans[plans.agent == 0].goal_x.iloc[0] == 11.0  # 10 + the 1 m offset
+
+
+def test_a_joint_critic_refuses_a_team_it_was_not_trained_for_before_planning():
+    """Issue 17: a team of 8 with the 4-robot joint critic fails as a config error that
+    names the scenario and the way out, before any plan is made."""
+    from mrdiff.critic import Critic
+    from mrdiff.planning import load_scenario
+    from pipeline.assets.planning import critic_fitting
+    from pipeline.edge import ConfigFieldError
+
+    joint = Critic(4, hidden=8)
+    stored = {
+        "config": {"critic": "joint", "ppo": {"hidden": 8}},
+        "dims": {"n_agents": 4},
+        "critic_state_dict": joint.net.state_dict(),
+    }
+    scenarios = [load_scenario("paper"), load_scenario("team8")]
+    with pytest.raises(ConfigFieldError) as info:
+        critic_fitting(stored, scenarios, "guided_plans")
+    message = str(info.value)
+    assert "guided_plans.config.scenarios = 'team8' is not accepted" in message
+    assert "trained for 4 robots; this plan has 8" in message and "critic: set" in message
+    assert critic_fitting(stored, scenarios[:1], "guided_plans").n_agents == 4

@@ -145,9 +145,9 @@ def test_every_stage_measure_resolves_against_its_paper_params():
         "trajectories": TrajectoryConfig().n_trajectories,
         "diffusion_checkpoint": DiffusionConfig().epochs,
         "mappo_critic": MappoConfig().ppo.total_steps,
-        "guided_plans": len(PlanningConfig().methods),
+        "guided_plans": len(PlanningConfig().methods) * len(GuidedPlansConfig().scenarios),
     }
-    assert totals["single_agent_policy"] == 400_000 and totals["guided_plans"] == 3
+    assert totals["single_agent_policy"] == 400_000 and totals["guided_plans"] == 9
 
 
 class SlowConfig(dg.Config):

@@ -39,3 +39,21 @@ def test_the_summary_over_seeds_is_the_mean_and_sample_std_of_the_drops():
     assert summary["r_obs_delta_mean"] == pytest.approx(0.5)
     (mixed,) = seed_robustness.over_seeds([row(0, -5.0, 0.0), row(1, 2.0, 0.0)])
     assert not mixed["every_seed_negative"]
+
+
+def test_the_critic_and_scenario_overrides_touch_only_their_fields():
+    profile = yaml.safe_load((SCRIPT.parent.parent / "configs" / "paper.yaml").read_text())
+    joint = seed_robustness.with_overrides(profile, "joint", ["paper"])
+    assert joint["ops"]["mappo_critic"]["config"]["critic"] == "joint"
+    assert joint["ops"]["guided_plans"]["config"]["scenarios"] == ["paper"]
+    assert profile["ops"]["mappo_critic"]["config"]["critic"] == "set"  # untouched
+    assert seed_robustness.with_overrides(profile, None, None) == profile
+    for op in ("mappo_critic", "guided_plans"):
+        rest = {
+            k: v for k, v in joint["ops"][op]["config"].items() if k not in ("critic", "scenarios")
+        }
+        assert rest == {
+            k: v
+            for k, v in profile["ops"][op]["config"].items()
+            if k not in ("critic", "scenarios")
+        }

@@ -91,12 +91,9 @@ def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp
     # Two workers: each partition's run started before the other one ended.
     assert first.start_time < second.end_time and second.start_time < first.end_time
     summary = load_latest(instance, "lambda_sweep_summary")
-    # Both validation scenarios, each with its own baseline.
+    # Every validation scenario, each with its own baseline.
     assert sorted(zip(summary.scenario, summary.guidance_scale, strict=True)) == [
-        ("convoy", 0.0),
-        ("convoy", 10.0),
-        ("ring", 0.0),
-        ("ring", 10.0),
+        (name, scale) for name in ("convoy", "convoy16", "convoy8", "ring") for scale in (0.0, 10.0)
     ]
     assert (summary[summary.guidance_scale == 0].r_agent_delta == 0.0).all()
     event = instance.get_latest_materialization_event(dg.AssetKey("lambda_sweep_summary"))

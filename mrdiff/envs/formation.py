@@ -11,11 +11,14 @@ Box(-1, 1, (2,)): (throttle, steering), as in MazeNav.
 
 ## Observation space (per agent)
 Agent i's block of the joint state (mrdiff/joint_state.py) with every 2-vector rotated into
-the robot's frame, then the previous action (2).
+the robot's frame, then the previous action (2). With `neighbours = k` the block's
+neighbour part is instead the k nearest other robots' relative position and velocity and a
+presence flag (5 k, zeros past N - 1): the same width for every team size, for a shared
+actor over teams of 2 to 16 (issue 17).
 
 ## State
 `state()` is `joint_state(positions, velocities, target, offsets)`: world frame, the same
-function the critic and the value guide use.
+function the critic and the value guide use; `team_state()` is the set critic's input.
 
 ## Rewards (one team reward, given to every agent)
   - formation_weight * mean_i |formation error_i|
@@ -39,15 +42,39 @@ from gymnasium.vector import AutoresetMode
 from pettingzoo import ParallelEnv
 
 from mrdiff.envs.common import single_threaded, with_overrides
-from mrdiff.joint_state import block_dim, joint_state, joint_state_dim
+from mrdiff.joint_state import (
+    SPEED_SCALE,
+    block_dim,
+    joint_state,
+    joint_state_dim,
+    team_state,
+)
 from mrdiff.sim.batch import BatchSim
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
 from mrdiff.sim.worlds import open_world
 
-__all__ = ["FormationConfig", "FormationVecEnv", "FormationEnv", "PAPER_OFFSETS"]
+__all__ = [
+    "FormationConfig",
+    "FormationVecEnv",
+    "FormationEnv",
+    "PAPER_OFFSETS",
+    "grid_offsets",
+]
 
 PAPER_OFFSETS = ((1.5, 0.0), (0.0, 1.5), (-1.5, 0.0), (0.0, -1.5))
 """The paper scenario: robot i sits 1.5 m from the group centroid, one per direction."""
+FORMATION_SPACING = 1.5
+"""Metres between neighbouring places of a grid formation (the paper's offset)."""
+
+
+def grid_offsets(n: int, spacing: float = FORMATION_SPACING) -> np.ndarray:
+    """Places [n, 2] of n robots on a grid of ceil(sqrt(n)) columns, `spacing` apart, rows
+    filled from the front and the whole centred on the centroid."""
+    columns = int(np.ceil(np.sqrt(n)))
+    index = np.arange(n)
+    places = spacing * np.stack([index % columns, index // columns], axis=-1).astype(float)
+    return places - places.mean(axis=0)
+
 
 _OBS_BOUND = 100.0
 
@@ -60,7 +87,10 @@ class FormationConfig:
     """Number of robots N."""
     offsets: tuple[tuple[float, float], ...] | None = None
     """Per-robot place relative to the centroid [(x, y)]; None: the paper's cross for 4
-    robots, robots evenly on a 1.5 m circle otherwise."""
+    robots, a grid 1.5 m apart otherwise (`grid_offsets`)."""
+    neighbours: int | None = None
+    """Observe this many nearest other robots (a width fixed across team sizes); None:
+    every other robot in index order, as the joint state's block."""
     target_distance: tuple[float, float] = (2.0, 20.0)
     """Range of the start-centroid to target distance (m), sampled uniformly."""
     spawn_spread: tuple[float, float] = (0.0, 1.5)
@@ -101,17 +131,20 @@ class FormationConfig:
             raise ValueError(f"target_distance must be (lo, hi) with 0 <= lo <= hi, got {lo, hi}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {self.max_steps}")
+        if self.neighbours is not None and self.neighbours < 1:
+            raise ValueError(f"neighbours must be >= 1 or None, got {self.neighbours}")
 
     def offset_array(self) -> np.ndarray:
         if self.offsets is not None:
             return np.asarray(self.offsets, dtype=float)
         if self.n_agents == 4:
             return np.asarray(PAPER_OFFSETS, dtype=float)
-        angle = 2 * np.pi * np.arange(self.n_agents) / self.n_agents
-        return 1.5 * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        return grid_offsets(self.n_agents)
 
     @property
     def obs_dim(self) -> int:
+        if self.neighbours is not None:
+            return 6 + 5 * self.neighbours + 2
         return block_dim(self.n_agents) + 2
 
 
@@ -227,11 +260,45 @@ class FormationVecEnv:
             )
         return joint.numpy().astype(np.float32)
 
+    def team_state(self) -> np.ndarray:
+        """Team states [num_envs, N, TEAM_FEATURES] (float32), the set critic's input."""
+        s = self.sim.states()
+        with torch.no_grad():
+            team = team_state(
+                torch.from_numpy(s[..., :2]),
+                torch.from_numpy(s[..., 3:5]),
+                torch.from_numpy(self.targets),
+                torch.from_numpy(self.offsets),
+            )
+        return team.numpy().astype(np.float32)
+
+    def _nearest(self) -> tuple[np.ndarray, np.ndarray]:
+        """The k nearest others of each robot, nearest first: (p_j - p_i, (v_j - v_i) /
+        SPEED_SCALE) [num_envs, N, 4 k] and presence flags [num_envs, N, k] (0 past N - 1)."""
+        k, n = self.config.neighbours, self.n_agents
+        s = self.sim.states()
+        xy, v = s[..., :2], s[..., 3:5]
+        offset = xy[:, None, :, :] - xy[:, :, None, :]  # [M, i, j, 2]
+        distance = np.linalg.norm(offset, axis=-1) + np.diag(np.full(n, np.inf))
+        order = np.argsort(distance, axis=-1)[..., : min(k, n - 1)]  # [M, N, k']
+        rel_v = (v[:, None, :, :] - v[:, :, None, :]) / SPEED_SCALE
+        found = [np.take_along_axis(a, order[..., None], axis=2) for a in (offset, rel_v)]
+        pairs = np.zeros((self.num_envs, n, k, 4))
+        pairs[:, :, : order.shape[-1]] = np.concatenate(found, axis=-1)
+        flags = np.zeros((self.num_envs, n, k))
+        flags[:, :, : order.shape[-1]] = 1.0
+        return pairs.reshape(self.num_envs, n, 4 * k), flags
+
     def _observe(self) -> np.ndarray:
         yaw = self.sim.states()[..., 2]
-        blocks = self.state().reshape(self.num_envs, self.n_agents, -1).astype(float)
-        local = _rotate_pairs(blocks, yaw)
-        obs = np.concatenate([local, self._prev_action], axis=-1)
+        if self.config.neighbours is None:
+            blocks = self.state().reshape(self.num_envs, self.n_agents, -1).astype(float)
+            parts = [_rotate_pairs(blocks, yaw)]
+        else:
+            own = self.team_state()[..., :6].astype(float)
+            pairs, flags = self._nearest()
+            parts = [_rotate_pairs(np.concatenate([own, pairs], axis=-1), yaw), flags]
+        obs = np.concatenate([*parts, self._prev_action], axis=-1)
         return np.clip(obs, -_OBS_BOUND, _OBS_BOUND).astype(np.float32)
 
     # --- dynamics ----------------------------------------------------------------------
@@ -275,6 +342,7 @@ class FormationVecEnv:
             infos = {
                 "final_obs": obs.copy(),
                 "final_state": state.copy(),
+                "final_team_state": self.team_state(),
                 "_final_obs": mask,
                 "episode_return": self._return.copy(),
                 "episode_length": self._steps.copy(),
@@ -285,6 +353,7 @@ class FormationVecEnv:
             }
             self._reset_ids(np.flatnonzero(mask))
             obs, state = self._observe(), self.state()
+        self.last_info = infos
         return obs, state, reward, terminated, truncated, infos
 
 

@@ -5,24 +5,34 @@ The PPO core (mrdiff/rl/ppo.py) trains on rows; `FormationRows` makes one row pe
 actor is shared, the id lets it tell the formation places apart); the critic sees the
 joint state of the copy, the same for every agent of that copy, so V is one scalar per
 joint state. Every row gets the team reward.
+
+With `critic = "set"` (issue 17) the critic is the set critic of mrdiff/set_critic.py and
+`TeamRows` trains it on teams of every size in `team_sizes` at once: one env per size,
+each size with the same number of copies. The actor then observes its k nearest
+neighbours instead of every robot and no agent id, so one actor fits every team size; the
+critic row is the copy's team state, padded to the largest size.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from typing import Literal, get_args
 
 import numpy as np
 import torch
 
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
-from mrdiff.joint_state import joint_state_dim
+from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
+from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
 
 __all__ = [
     "MappoConfig",
     "FormationRows",
+    "TeamRows",
+    "CriticKind",
     "train_mappo",
     "evaluate_formation",
     "mappo_config_from_dict",
@@ -31,6 +41,7 @@ __all__ = [
 
 WINDOW = 50
 """Episodes in the rolling means of the logged formation distances (as rolling_success)."""
+CriticKind = Literal["joint", "set"]
 
 
 def _paper_env() -> FormationConfig:
@@ -61,6 +72,19 @@ class MappoConfig:
     """Evaluation episodes (deterministic actions) for the final formation error."""
     eval_seed: int = 20_250
     """Seed of the evaluation episodes' starts and targets."""
+    critic: CriticKind = "set"
+    """"set": the set critic of any team size, trained on every size in team_sizes (issue
+    17). "joint": V over the joint state of env.n_agents robots, the paper's layout."""
+    team_sizes: tuple[int, ...] = (2, 3, 4, 6, 8, 12, 16)
+    """"set" only: the team sizes trained together, num_envs // len(team_sizes) copies each
+    (at least 1); 4 robots keep the paper's cross, other sizes a 1.5 m grid."""
+    neighbours: int = 3
+    """"set" only: nearest other robots in each actor's observation."""
+    set_hidden: int = 128
+    """"set" only: width of the critic's per-robot network (the actor keeps ppo.hidden); it
+    runs once per robot and state, so it sets the guide's cost (benchmarks/planning_scale.py)."""
+    eval_team_sizes: tuple[int, ...] = (8, 16)
+    """"set" only: team sizes evaluated besides the 4-robot cross (the scenarios' teams)."""
 
     def __post_init__(self) -> None:
         if self.num_envs < 1 or self.eval_episodes < 1:
@@ -68,6 +92,22 @@ class MappoConfig:
                 f"num_envs and eval_episodes must be >= 1, got {self.num_envs}, "
                 f"{self.eval_episodes}"
             )
+        if self.critic not in get_args(CriticKind):
+            raise ValueError(f"critic must be one of {get_args(CriticKind)}, got {self.critic!r}")
+        if not self.team_sizes or min(self.team_sizes) < 2:
+            raise ValueError(
+                f"team_sizes must be a non-empty list of sizes >= 2, got {list(self.team_sizes)}"
+            )
+        if self.neighbours < 1 or self.set_hidden < 1:
+            raise ValueError(
+                f"neighbours and set_hidden must be >= 1, got {self.neighbours}, {self.set_hidden}"
+            )
+        if any(n < 2 for n in self.eval_team_sizes):
+            raise ValueError(f"eval_team_sizes must be >= 2, got {list(self.eval_team_sizes)}")
+
+    def team_env(self, n_agents: int) -> FormationConfig:
+        """The formation task for a team of n_agents in the set critic's set-up."""
+        return replace(self.env, n_agents=n_agents, offsets=None, neighbours=self.neighbours)
 
 
 class FormationRows:
@@ -125,19 +165,110 @@ class FormationRows:
         )
 
 
+class TeamRows:
+    """Several FormationVecEnvs, one per team size, as PPO rows for the set critic.
+
+    Rows are each env's (copy, agent) rows in turn; the actor sees the agent's observation
+    (the same width for every size: `FormationConfig.neighbours`), the critic the copy's
+    team state padded to `pad_to` robots and flattened. Finished episodes in `recent` also
+    carry their team size "n".
+    """
+
+    def __init__(self, vecs: list[FormationVecEnv], pad_to: int | None = None):
+        widths = {vec.config.obs_dim for vec in vecs}
+        if len(widths) != 1 or any(vec.config.neighbours is None for vec in vecs):
+            raise ValueError("every env must observe the same number of nearest neighbours")
+        self.vecs = vecs
+        self.sizes = [vec.n_agents for vec in vecs]
+        self.pad_to = pad_to or max(self.sizes)
+        self.num_rows = sum(vec.num_envs * vec.n_agents for vec in vecs)
+        self.obs_dim = widths.pop()
+        self.critic_dim = self.pad_to * TEAM_FEATURES
+        self.act_dim = 2
+        self._bounds = np.cumsum([0] + [vec.num_envs * vec.n_agents for vec in vecs])
+        # A copy's rows share its team state: the critic runs on its first row only.
+        copy_sizes = np.concatenate([np.full(vec.num_envs, vec.n_agents) for vec in vecs])
+        self.critic_index = np.repeat(np.arange(len(copy_sizes)), copy_sizes)
+        self.critic_rows = np.cumsum(np.r_[0, copy_sizes[:-1]])
+        self.recent: deque[dict] = deque(maxlen=WINDOW)
+
+    def _critic_rows(self, vec: FormationVecEnv, team: np.ndarray) -> np.ndarray:
+        padded = pad_team(torch.from_numpy(team), self.pad_to).flatten(start_dim=-2).numpy()
+        return np.repeat(padded, vec.n_agents, axis=0)
+
+    def _rows(self, obs: list, teams: list) -> tuple[np.ndarray, np.ndarray]:
+        actor = np.concatenate([o.reshape(-1, o.shape[-1]) for o in obs])
+        critic = np.concatenate(
+            [self._critic_rows(vec, team) for vec, team in zip(self.vecs, teams, strict=True)]
+        )
+        return actor, critic
+
+    def reset(self, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        obs = [vec.reset(seed=seed + k)[0] for k, vec in enumerate(self.vecs)]
+        return self._rows(obs, [vec.team_state() for vec in self.vecs])
+
+    def step(self, actions: np.ndarray) -> RowStep:
+        obs, teams, finals, parts, episodes = [], [], [], [], []
+        for k, vec in enumerate(self.vecs):
+            rows = actions[self._bounds[k] : self._bounds[k + 1]]
+            o, _, reward, terminated, truncated, info = vec.step(rows.reshape(vec.num_envs, -1, 2))
+            team = vec.team_state()
+            final = self._critic_rows(vec, team)
+            if info:
+                final = self._critic_rows(vec, info["final_team_state"])
+                for i in np.flatnonzero(info["_episode"]):
+                    episode = {
+                        "return": float(info["episode_return"][i]),
+                        "length": int(info["episode_length"][i]),
+                        "success": bool(info["success"][i]),
+                        "formation_error": float(info["final_formation_error"][i]),
+                        "n": vec.n_agents,
+                    }
+                    episodes.append(episode)
+                    self.recent.append(episode)
+            obs.append(o)
+            teams.append(team)
+            finals.append(final)
+            n = vec.n_agents
+            parts.append([np.repeat(x, n) for x in (reward, terminated, truncated)])
+        actor, critic = self._rows(obs, teams)
+        reward, terminated, truncated = (np.concatenate(x) for x in zip(*parts, strict=True))
+        return RowStep(
+            actor, critic, reward, terminated, truncated, np.concatenate(finals), episodes
+        )
+
+
+def _eval_rows(config: MappoConfig, count: int, n_agents: int | None):
+    """The env and row adapter of evaluation, laid out as in training."""
+    if config.critic == "set":
+        vec = FormationVecEnv(count, config.team_env(n_agents or 4))
+        return vec, TeamRows([vec], pad_to=max(config.team_sizes))
+    if n_agents not in (None, config.env.n_agents):
+        raise ValueError(
+            f"the joint critic's team has {config.env.n_agents} robots; cannot evaluate "
+            f"{n_agents} (train with critic 'set' for other team sizes)"
+        )
+    vec = FormationVecEnv(count, config.env)
+    return vec, FormationRows(vec)
+
+
 def evaluate_formation(
-    agent: ActorCritic, config: MappoConfig, *, episodes: int | None = None, record: int = 1
+    agent: ActorCritic,
+    config: MappoConfig,
+    *,
+    episodes: int | None = None,
+    record: int = 1,
+    n_agents: int | None = None,
 ) -> dict:
     """One deterministic episode per copy from seeded starts; their final state statistics.
 
-    Returns success rate, final formation error (mean, median, max over episodes), mean final
-    distance of each robot to its formation target, episode lengths and, for the first
-    `record` episodes, each robot's distance to its formation target at every step
-    ([record][T][N]).
+    n_agents: the team size (the set critic's actor plays any; default 4). Returns success
+    rate, final formation error (mean, median, max over episodes), mean final distance of
+    each robot to its formation target, episode lengths and, for the first `record`
+    episodes, each robot's distance to its formation target at every step ([record][T][N]).
     """
     count = episodes or config.eval_episodes
-    vec = FormationVecEnv(count, config.env)
-    rows = FormationRows(vec)
+    vec, rows = _eval_rows(config, count, n_agents)
     obs, _ = rows.reset(config.eval_seed)
     done = np.zeros(count, dtype=bool)
     success = np.zeros(count, dtype=bool)
@@ -148,11 +279,12 @@ def evaluate_formation(
     for _ in range(config.env.max_steps):
         with torch.no_grad():
             action = agent.act(torch.as_tensor(obs), deterministic=True).numpy()
-        obs, state, _, terminated, truncated, info = vec.step(action.reshape(count, -1, 2))
-        obs = rows.rows(obs, state)[0]
+        step = rows.step(action)
+        obs, info = step.obs, vec.last_info
         for k, distances in enumerate(trace):
             if not done[k]:
                 distances.append(vec.last_goal_distance[k].tolist())
+        terminated, truncated = step.terminated[:: vec.n_agents], step.truncated[:: vec.n_agents]
         new = (terminated | truncated) & ~done
         if new.any():
             success[new] = terminated[new]
@@ -173,15 +305,36 @@ def evaluate_formation(
     }
 
 
+def _rows_and_agent(config: MappoConfig) -> tuple[FormationRows | TeamRows, ActorCritic | None]:
+    """The training rows, and the set critic's actor-critic (None: train_ppo's default MLP)."""
+    if config.critic == "joint":
+        return FormationRows(FormationVecEnv(config.num_envs, config.env)), None
+    copies = max(1, config.num_envs // len(config.team_sizes))
+    vecs = [FormationVecEnv(copies, config.team_env(n)) for n in config.team_sizes]
+    rows = TeamRows(vecs)
+    torch.manual_seed(config.ppo.seed)
+    agent = ActorCritic(
+        rows.obs_dim,
+        rows.critic_dim,
+        rows.act_dim,
+        hidden=config.ppo.hidden,
+        init_log_std=config.ppo.init_log_std,
+        critic=SetValueNet(config.set_hidden),
+    )
+    rows.recent = deque(maxlen=WINDOW * len(config.team_sizes))
+    return rows, agent
+
+
 def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
     """Train MAPPO on the formation env, evaluate it, return a weights_only-loadable dict.
 
     log(step, metrics) gets train_ppo's metrics (losses, rolling_success, episode_return)
     plus, over the last WINDOW episodes, each robot's distance to its formation target at
-    the episode's end ("formation_distance_robot_<i>") and the final formation error.
+    the episode's end ("formation_distance_robot_<i>") and the final formation error. The
+    set critic logs, instead of each robot, each team size's final formation error over the
+    last WINDOW episodes per size ("formation_error_n<size>").
     """
-    vec = FormationVecEnv(config.num_envs, config.env)
-    rows = FormationRows(vec)
+    rows, agent = _rows_and_agent(config)
     curves: dict[str, list] = {
         "step": [],
         "rolling_success": [],
@@ -190,27 +343,42 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
         "formation_distance": [],
         "value_loss": [],
     }
+    if config.critic == "set":
+        curves["labels"] = [f"{n} robots" for n in config.team_sizes]
 
     def log_update(step: int, metrics: dict) -> None:
         metrics = dict(metrics)
-        if rows.recent:
-            distances = np.mean([e["goal_distance"] for e in rows.recent], axis=0)
-            error = float(np.mean([e["formation_error"] for e in rows.recent]))
-        else:  # no episode has ended yet: nothing to average
-            distances, error = np.full(rows.n_agents, np.nan), float("nan")
-        for i, d in enumerate(distances):
-            metrics[f"formation_distance_robot_{i}"] = float(d)
+        recent = list(rows.recent)
+        error = float(np.mean([e["formation_error"] for e in recent])) if recent else np.nan
+        if config.critic == "set":
+            lines = [
+                np.mean([e["formation_error"] for e in recent if e["n"] == n] or [np.nan])
+                for n in config.team_sizes
+            ]
+            names = [f"formation_error_n{n}" for n in config.team_sizes]
+        else:
+            if recent:
+                lines = np.mean([e["goal_distance"] for e in recent], axis=0)
+            else:  # no episode has ended yet: nothing to average
+                lines = np.full(rows.n_agents, np.nan)
+            names = [f"formation_distance_robot_{i}" for i in range(rows.n_agents)]
+        metrics |= {name: float(value) for name, value in zip(names, lines, strict=True)}
         metrics["formation_error"] = error
         curves["step"].append(step)
-        curves["formation_distance"].append(distances.tolist())
+        curves["formation_distance"].append([float(v) for v in lines])
         for name in ("rolling_success", "episode_return", "formation_error", "value_loss"):
             curves[name].append(float(metrics[name]))
         if log is not None:
             log(step, metrics)
 
-    agent, summary = train_ppo(rows, config.ppo, log_update)
+    agent, summary = train_ppo(rows, config.ppo, log_update, agent=agent)
     agent.eval()
     evaluation = evaluate_formation(agent, config)
+    by_size = {}
+    if config.critic == "set":
+        for n in sorted({4, *config.eval_team_sizes}):
+            result = evaluate_formation(agent, config, n_agents=n, record=0)
+            by_size[str(n)] = {k: v for k, v in result.items() if k != "trace"}
     state = agent.state_dict()
     return {
         "critic_state_dict": agent.critic.state_dict(),
@@ -220,12 +388,14 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
             "obs": agent.obs_dim,
             "critic": agent.critic_dim,
             "act": agent.act_dim,
-            "n_agents": rows.n_agents,
+            "n_agents": rows.n_agents if config.critic == "joint" else None,
         },
-        "offsets": vec.offsets.tolist(),
+        # The 4-robot cross for the set critic too: the value-field figure's team.
+        "offsets": config.env.offset_array().tolist(),
         "control_period": config.env.sim.control_period,
         "curves": curves,
         "evaluation": evaluation,
+        "evaluation_by_size": by_size,
         "wall_seconds": summary["wall_seconds"],
         "global_step": summary["global_step"],
     }
@@ -239,18 +409,19 @@ def mappo_config_from_dict(raw: dict) -> MappoConfig:
         env[name] = tuple(env[name])
     if env["offsets"] is not None:
         env["offsets"] = tuple(tuple(o) for o in env["offsets"])
-    return MappoConfig(
-        env=FormationConfig(**env),
-        ppo=PPOConfig(**raw["ppo"]),
-        **{k: v for k, v in raw.items() if k not in ("env", "ppo")},
-    )
+    rest = {k: v for k, v in raw.items() if k not in ("env", "ppo")}
+    for name in ("team_sizes", "eval_team_sizes"):
+        if name in rest:
+            rest[name] = tuple(rest[name])
+    return MappoConfig(env=FormationConfig(**env), ppo=PPOConfig(**raw["ppo"]), **rest)
 
 
 def policy_from_state(stored: dict) -> tuple[ActorCritic, MappoConfig]:
     """Rebuild the trained actor-critic and its config from `train_mappo`'s dict."""
     config = mappo_config_from_dict(stored["config"])
-    dims = stored["dims"]
-    agent = ActorCritic(dims["obs"], dims["critic"], dims["act"], hidden=config.ppo.hidden)
+    dims, hidden = stored["dims"], config.ppo.hidden
+    critic_net = SetValueNet(config.set_hidden) if config.critic == "set" else None
+    agent = ActorCritic(dims["obs"], dims["critic"], dims["act"], hidden=hidden, critic=critic_net)
     critic = {f"critic.{k}": v for k, v in stored["critic_state_dict"].items()}
     agent.load_state_dict({**stored["actor_state_dict"], **critic})
     agent.eval()

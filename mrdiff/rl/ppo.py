@@ -79,7 +79,11 @@ def _mlp(n_in: int, n_out: int, hidden: int, out_gain: float) -> nn.Sequential:
 
 
 class ActorCritic(nn.Module):
-    """Gaussian actor on observations [B, obs_dim]; critic on its own input [B, critic_dim]."""
+    """Gaussian actor on observations [B, obs_dim]; critic on its own input [B, critic_dim].
+
+    critic: any module mapping [B, critic_dim] to [B, 1] (the set critic's SetValueNet);
+    default an MLP of the same width as the actor.
+    """
 
     def __init__(
         self,
@@ -89,12 +93,13 @@ class ActorCritic(nn.Module):
         *,
         hidden: int = 128,
         init_log_std: float = -0.5,
+        critic: nn.Module | None = None,
     ):
         super().__init__()
         self.obs_dim, self.critic_dim, self.act_dim = obs_dim, critic_dim, act_dim
         self.actor_mean = _mlp(obs_dim, act_dim, hidden, out_gain=0.01)
         self.actor_log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
-        self.critic = _mlp(critic_dim, 1, hidden, out_gain=1.0)
+        self.critic = critic if critic is not None else _mlp(critic_dim, 1, hidden, out_gain=1.0)
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
         return self.critic(critic_obs).squeeze(-1)
@@ -124,6 +129,11 @@ class RowStep:
 
 
 class RowEnv(Protocol):
+    """A batch of rows. An env may also set `critic_rows`: indices of the rows whose critic
+    inputs are the distinct ones, with `critic_index` mapping every row to its position in
+    critic_rows (rows of one team share one team state). The critic then runs, and its
+    loss averages, over the distinct inputs only."""
+
     num_rows: int
     obs_dim: int
     critic_dim: int
@@ -197,6 +207,17 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
     rewards, values, next_values = (np.zeros((T, B)) for _ in range(3))
     terminated, done = np.zeros((T, B)), np.zeros((T, B))
 
+    # Rows of one team share a critic input: V once per distinct input (identity: none shared).
+    distinct = getattr(env, "critic_rows", None)
+    shared = distinct is not None
+    distinct = np.asarray(distinct) if shared else np.arange(B)
+    spread = getattr(env, "critic_index", None)
+    spread = np.arange(B) if spread is None else np.asarray(spread)
+
+    def row_values(critic_input: torch.Tensor) -> np.ndarray:
+        with torch.no_grad():
+            return agent.value(critic_input[distinct]).numpy()[spread]
+
     obs, critic_obs = (torch.as_tensor(x, dtype=torch.float32) for x in env.reset(cfg.seed))
     recent = deque(maxlen=50)
     returns_window = deque(maxlen=50)
@@ -212,7 +233,7 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                 dist = agent.distribution(obs)
                 action = dist.sample()
                 b_logprobs[t] = dist.log_prob(action).sum(-1)
-                values[t] = agent.value(critic_obs).numpy()
+            values[t] = row_values(critic_obs)
             b_obs[t], b_critic[t], b_actions[t] = obs, critic_obs, action
             step = env.step(action.numpy())
             global_step += B
@@ -220,12 +241,11 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
             done[t] = step.terminated | step.truncated
             obs = torch.as_tensor(step.obs, dtype=torch.float32)
             critic_obs = torch.as_tensor(step.critic_obs, dtype=torch.float32)
-            with torch.no_grad():
-                next_values[t] = agent.value(critic_obs).numpy()
-                if step.truncated.any():  # 2. bootstrap from the state the episode ended in
-                    final = torch.as_tensor(step.final_critic_obs, dtype=torch.float32)
-                    cut = np.flatnonzero(step.truncated)
-                    next_values[t, cut] = agent.value(final[cut]).numpy()
+            next_values[t] = row_values(critic_obs)
+            if step.truncated.any():  # 2. bootstrap from the state the episode ended in
+                final = torch.as_tensor(step.final_critic_obs, dtype=torch.float32)
+                cut = np.flatnonzero(step.truncated)
+                next_values[t, cut] = row_values(final)[cut]
             for episode in step.episodes:
                 recent.append(float(episode["success"]))
                 returns_window.append(float(episode["return"]))
@@ -234,15 +254,19 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
         advantages, returns = gae(
             rewards, values, next_values, terminated, done, cfg.gamma, cfg.gae_lambda
         )
-        f_obs, f_critic = b_obs.reshape(batch_size, -1), b_critic.reshape(batch_size, -1)
+        f_obs = b_obs.reshape(batch_size, -1)
         f_actions, f_logprobs = b_actions.reshape(batch_size, -1), b_logprobs.reshape(-1)
         f_adv = torch.as_tensor(advantages.reshape(-1), dtype=torch.float32)
-        f_returns = torch.as_tensor(returns.reshape(-1), dtype=torch.float32)
+        f_critic = b_critic[:, distinct].reshape(T * len(distinct), -1)
+        f_returns = torch.as_tensor(returns[:, distinct].reshape(-1), dtype=torch.float32)
+        value_batch = max(1, len(f_critic) // cfg.num_minibatches)
         clipfracs, approx_kl = [], torch.tensor(0.0)
         for _epoch in range(cfg.update_epochs):
             order = torch.randperm(batch_size)
-            for begin in range(0, batch_size, minibatch_size):
+            value_order = torch.randperm(len(f_critic)) if shared else order
+            for k, begin in enumerate(range(0, batch_size, minibatch_size)):
                 mb = order[begin : begin + minibatch_size]
+                vb = value_order[k * value_batch : (k + 1) * value_batch] if shared else mb
                 dist = agent.distribution(f_obs[mb])
                 logratio = dist.log_prob(f_actions[mb]).sum(-1) - f_logprobs[mb]
                 ratio = logratio.exp()
@@ -256,7 +280,7 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                     -mb_adv * ratio,
                     -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef),
                 ).mean()
-                v_loss = 0.5 * (agent.value(f_critic[mb]) - f_returns[mb]).square().mean()
+                v_loss = 0.5 * (agent.value(f_critic[vb]) - f_returns[vb]).square().mean()
                 entropy = dist.entropy().sum(-1).mean()
                 loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
                 optimizer.zero_grad()

@@ -52,9 +52,10 @@ class GuidedPlansConfig(EdgeConfig):
     OP: ClassVar[str] = "guided_plans"
 
     scenarios: list[str] = Field(
-        ["paper"],
+        ["paper", "team8", "team16"],
         min_length=1,
-        description="Shipped scenario names or paths of scenario YAML files.",
+        description="Shipped scenario names or paths of scenario YAML files; teams other "
+        "than 4 robots need mappo_critic's `critic: set`.",
     )
     # Defaults and descriptions are PlanningConfig's (pipeline/defaults.py).
     methods: list[str] = library_field(
@@ -131,7 +132,7 @@ def guided_plans(
 
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
-        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        critic = critic_fitting(load_upstream(context, "mappo_critic"), scenarios, "guided_plans")
         tables = []
         # One method at a time, for progress between them; every method starts from the
         # seed's noise either way, so the plans are the same as in one call.
@@ -191,6 +192,18 @@ def checked_scenarios(
         scenarios.append(scenario)
         mazes[scenario.name] = maze
     return scenarios, mazes
+
+
+def critic_fitting(stored: dict, scenarios: list[Scenario], op: str):
+    """The trained critic, once it is checked to take every scenario's team (before any plan
+    is made); else a ConfigFieldError naming the scenario and the way out."""
+    critic = critic_from_state(stored)
+    for scenario in scenarios:
+        try:
+            critic.check_team(scenario.n_robots)
+        except ValueError as exc:
+            raise field_error(op, "scenarios", scenario.name, str(exc)) from None
+    return critic
 
 
 def _paired(row, name: str) -> str:

@@ -17,13 +17,18 @@ import pandas as pd
 import pydantic
 from pydantic import Field
 
-from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.guidance import GuidanceConfig
-from mrdiff.planning import PlanningConfig, choose_guidance_scale, evaluate_plans, plan_scenario
+from mrdiff.planning import (
+    TEST_SCENARIOS,
+    PlanningConfig,
+    choose_guidance_scale,
+    evaluate_plans,
+    plan_scenario,
+)
 from mrdiff.planning import sweep_summary as summarise_sweep
 from mrdiff.plots import plot_sweep
-from pipeline.assets.planning import checked_scenarios, known_space
+from pipeline.assets.planning import checked_scenarios, critic_fitting, known_space
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest
 from pipeline.stage import StageResult, materialize
@@ -48,10 +53,10 @@ class LambdaSweepConfig(EdgeConfig):
     OP: ClassVar[str] = "lambda_sweep"
 
     scenarios: list[str] = Field(
-        ["ring", "convoy"],
+        ["ring", "convoy", "convoy8", "convoy16"],
         min_length=1,
-        description="Validation scenarios (names or YAML paths), never 'paper'; lambda is "
-        "chosen over all of them.",
+        description="Validation scenarios (names or YAML paths), never a test scenario "
+        "(paper, team8, team16); lambda is chosen over all of them, every team size at once.",
     )
     # Shared with guided_plans: PlanningConfig's defaults (pipeline/defaults.py).
     repeats: int = library_field(PlanningConfig, "repeats", ge=1)
@@ -96,10 +101,10 @@ def lambda_sweep(
     scale = float(context.partition_key)
     scenarios, mazes = checked_scenarios(config.scenarios, op="lambda_sweep", field="scenarios")
     for entry, scenario in zip(config.scenarios, scenarios, strict=True):
-        if scenario.name == "paper":
+        if scenario.name in TEST_SCENARIOS:
             accepted = (
-                "guidance is chosen on validation scenarios (e.g. 'ring', 'convoy'), never "
-                "on 'paper'"
+                "guidance is chosen on validation scenarios (e.g. 'ring', 'convoy', "
+                f"'convoy8', 'convoy16'), never on a test scenario {list(TEST_SCENARIOS)}"
             )
             raise field_error("lambda_sweep", "scenarios", entry, accepted)
     planning = config.library(
@@ -121,7 +126,7 @@ def lambda_sweep(
 
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
-        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        critic = critic_fitting(load_upstream(context, "mappo_critic"), scenarios, "lambda_sweep")
         plans = pd.concat(
             [plan_scenario(model, critic, s, planning, mazes[s.name]) for s in scenarios],
             ignore_index=True,

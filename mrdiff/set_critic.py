@@ -1,0 +1,129 @@
+"""A team-size-free critic: V of any N >= 2 robots, invariant to their order (issue 17).
+
+The joint critic (mrdiff/critic.py) reads a fixed layout of exactly N robots. This one reads
+the team state of `mrdiff.joint_state.team_state`, one row per robot, and is built from
+pieces that do not care how many rows there are or in which order:
+
+- each robot's neighbourhood is a sum over the other robots of radial-basis features of
+  their distance d_ij (8 Gaussians, centres 0 to 3 m), each also weighted by the unit
+  direction to the other robot and by the closing speed: 32 numbers, the same for any
+  order of the others. No per-pair network: the pair cost is a few products per pair, so
+  the U-Net, not the critic, sets the planning cost up to 32 robots (benchmarks/
+  planning_scale.py);
+- one shared per-robot network maps [own 6 features | neighbourhood 32 | log N] to two
+  numbers (a_i, b_i);
+- V = mean_i a_i + sum_i b_i: the team reward has terms that are means over robots
+  (formation error, progress) and one that is a sum over close pairs, which grows with N.
+
+Absent robots of a padded team (presence flag 0) add nothing anywhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from mrdiff.joint_state import TEAM_FEATURES, team_state
+
+__all__ = ["SetValueNet", "SetCritic", "RBF_CENTRES", "PAIR_FEATURES"]
+
+RBF_CENTRES = tuple(float(c) for c in np.linspace(0.0, 3.0, 8))
+"""Distances (m) of the radial basis; 3 m covers the 0.75 m penalty shell and two places."""
+RBF_WIDTH = 0.375
+"""Gaussian width (m): neighbouring centres overlap at about half height."""
+PAIR_FEATURES = 4 * len(RBF_CENTRES)
+"""Per robot: sum_j rbf, rbf * direction x, rbf * direction y, rbf * closing speed."""
+_MIN_DISTANCE_SQ = 1e-6
+"""Added under the square root: the distance stays differentiable where two robots meet."""
+
+
+class SetValueNet(nn.Module):
+    """Flat padded team states [..., M * TEAM_FEATURES] -> values [..., 1].
+
+    The contract of `mrdiff.rl.ppo._mlp` (flat input, one output), so the PPO core trains it
+    as the critic; M is any row count (a padded batch or one team).
+    """
+
+    def __init__(self, hidden: int = 128):
+        super().__init__()
+        self.hidden = hidden
+        layers = [
+            nn.Linear(6 + PAIR_FEATURES + 1, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, hidden),
+            nn.Tanh(),
+            nn.Linear(hidden, 2),
+        ]
+        for layer in layers[::2]:
+            nn.init.orthogonal_(layer.weight, np.sqrt(2))
+            nn.init.zeros_(layer.bias)
+        nn.init.orthogonal_(layers[-1].weight, 1.0)
+        self.robot = nn.Sequential(*layers)
+        self.register_buffer("centres", torch.tensor(RBF_CENTRES), persistent=False)
+
+    def forward(self, flat: torch.Tensor) -> torch.Tensor:
+        if flat.shape[-1] % TEAM_FEATURES:
+            raise ValueError(
+                f"a flat team state holds {TEAM_FEATURES} features per robot; got a last "
+                f"dimension of {flat.shape[-1]}"
+            )
+        return self.team_value(flat.unflatten(-1, (-1, TEAM_FEATURES)))[..., None]
+
+    def team_value(self, team: torch.Tensor) -> torch.Tensor:
+        """team [..., M, TEAM_FEATURES] -> V [...] over the present robots."""
+        own, position = team[..., :6], team[..., 6:8]
+        velocity, present = team[..., 4:6], team[..., 8]
+        count = present.sum(-1, keepdim=True)  # [..., 1]
+        neighbourhood = self._neighbourhood(position, velocity, present)
+        size = torch.log(count.clamp_min(1.0))[..., None].expand(*present.shape, 1)
+        out = self.robot(torch.cat([own, neighbourhood, size], dim=-1))  # [..., M, 2]
+        out = out * present[..., None]
+        return out[..., 0].sum(-1) / count.squeeze(-1).clamp_min(1.0) + out[..., 1].sum(-1)
+
+    def _neighbourhood(self, position, velocity, present) -> torch.Tensor:
+        """[..., M, PAIR_FEATURES]: radial-basis features summed over the other robots."""
+        offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
+        distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
+        direction = offset / distance[..., None]
+        closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+        m = present.shape[-1]
+        others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
+        scaled = (distance[..., None] - self.centres) / RBF_WIDTH
+        basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
+        # Per pair (1, direction x, direction y, closing speed), masked, summed against the
+        # basis over j in one contraction.
+        pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
+        summed = torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None])
+        return summed.flatten(-2)
+
+
+class SetCritic(nn.Module):
+    """V_phi of any team of N >= 2 robots; the same interface as `mrdiff.critic.Critic`."""
+
+    n_agents = None
+    """No fixed team size (the joint critic's is an int)."""
+
+    def __init__(self, *, hidden: int = 128):
+        super().__init__()
+        self.net = SetValueNet(hidden)
+
+    def check_team(self, n_robots: int) -> None:
+        if n_robots < 2:
+            raise ValueError(f"the set critic needs a team of at least 2 robots, got {n_robots}")
+
+    def forward(self, team: torch.Tensor) -> torch.Tensor:
+        """team states [..., N, TEAM_FEATURES] -> values [...]."""
+        self.check_team(team.shape[-2])
+        return self.net.team_value(team)
+
+    def state_value(
+        self,
+        positions: torch.Tensor,
+        velocities: torch.Tensor,
+        target: torch.Tensor,
+        offsets: torch.Tensor,
+    ) -> torch.Tensor:
+        """V of robots at positions and velocities [..., N, 2]; target [..., 2]; -> [...]."""
+        dtype = next(self.parameters()).dtype
+        return self(team_state(positions, velocities, target, offsets).to(dtype))
