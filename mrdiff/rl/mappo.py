@@ -110,6 +110,16 @@ class MappoConfig:
         return replace(self.env, n_agents=n_agents, offsets=None, neighbours=self.neighbours)
 
 
+def finished_episode(info: dict, copy: int) -> dict:
+    """The record of copy's finished episode from FormationVecEnv.step's info."""
+    return {
+        "return": float(info["episode_return"][copy]),
+        "length": int(info["episode_length"][copy]),
+        "success": bool(info["success"][copy]),
+        "formation_error": float(info["final_formation_error"][copy]),
+    }
+
+
 class FormationRows:
     """FormationVecEnv as PPO rows: row copy * N + agent; critic input = joint state.
 
@@ -145,13 +155,8 @@ class FormationRows:
         if info:
             final = np.repeat(info["final_state"], n, axis=0)
             for i in np.flatnonzero(info["_episode"]):
-                episode = {
-                    "return": float(info["episode_return"][i]),
-                    "length": int(info["episode_length"][i]),
-                    "success": bool(info["success"][i]),
-                    "formation_error": float(info["final_formation_error"][i]),
-                    "goal_distance": info["final_goal_distance"][i].tolist(),
-                }
+                episode = finished_episode(info, i)
+                episode["goal_distance"] = info["final_goal_distance"][i].tolist()
                 episodes.append(episode)
                 self.recent.append(episode)
         return RowStep(
@@ -217,13 +222,7 @@ class TeamRows:
             if info:
                 final = self._critic_rows(vec, info["final_team_state"])
                 for i in np.flatnonzero(info["_episode"]):
-                    episode = {
-                        "return": float(info["episode_return"][i]),
-                        "length": int(info["episode_length"][i]),
-                        "success": bool(info["success"][i]),
-                        "formation_error": float(info["final_formation_error"][i]),
-                        "n": vec.n_agents,
-                    }
+                    episode = {**finished_episode(info, i), "n": vec.n_agents}
                     episodes.append(episode)
                     self.recent.append(episode)
             obs.append(o)
