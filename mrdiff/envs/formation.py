@@ -250,27 +250,23 @@ class FormationVecEnv:
 
     def state(self) -> np.ndarray:
         """Joint states [num_envs, joint_state_dim] (float32)."""
-        s = self.sim.states()
-        with torch.no_grad():
-            joint = joint_state(
-                torch.from_numpy(s[..., :2]),
-                torch.from_numpy(s[..., 3:5]),
-                torch.from_numpy(self.targets),
-                torch.from_numpy(self.offsets),
-            )
-        return joint.numpy().astype(np.float32)
+        return self._of_robots(joint_state)
 
     def team_state(self) -> np.ndarray:
         """Team states [num_envs, N, TEAM_FEATURES] (float32), the set critic's input."""
+        return self._of_robots(team_state)
+
+    def _of_robots(self, features) -> np.ndarray:
+        """features(positions, velocities, targets, offsets) of the robots now, as float32."""
         s = self.sim.states()
         with torch.no_grad():
-            team = team_state(
+            out = features(
                 torch.from_numpy(s[..., :2]),
                 torch.from_numpy(s[..., 3:5]),
                 torch.from_numpy(self.targets),
                 torch.from_numpy(self.offsets),
             )
-        return team.numpy().astype(np.float32)
+        return out.numpy().astype(np.float32)
 
     def _nearest(self) -> tuple[np.ndarray, np.ndarray]:
         """The k nearest others of each robot, nearest first: (p_j - p_i, (v_j - v_i) /

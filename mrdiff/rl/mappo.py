@@ -201,24 +201,18 @@ class TeamRows:
         padded = pad_team(torch.from_numpy(team), self.pad_to).flatten(start_dim=-2).numpy()
         return np.repeat(padded, vec.n_agents, axis=0)
 
-    def _rows(self, obs: list, teams: list) -> tuple[np.ndarray, np.ndarray]:
-        actor = np.concatenate([o.reshape(-1, o.shape[-1]) for o in obs])
-        critic = np.concatenate(
-            [self._critic_rows(vec, team) for vec, team in zip(self.vecs, teams, strict=True)]
-        )
-        return actor, critic
-
     def reset(self, seed: int) -> tuple[np.ndarray, np.ndarray]:
         obs = [vec.reset(seed=seed + k)[0] for k, vec in enumerate(self.vecs)]
-        return self._rows(obs, [vec.team_state() for vec in self.vecs])
+        critic = [self._critic_rows(vec, vec.team_state()) for vec in self.vecs]
+        return _stack_actor(obs), np.concatenate(critic)
 
     def step(self, actions: np.ndarray) -> RowStep:
-        obs, teams, finals, parts, episodes = [], [], [], [], []
+        obs, critic, finals, parts, episodes = [], [], [], [], []
         for k, vec in enumerate(self.vecs):
             rows = actions[self._bounds[k] : self._bounds[k + 1]]
             o, _, reward, terminated, truncated, info = vec.step(rows.reshape(vec.num_envs, -1, 2))
-            team = vec.team_state()
-            final = self._critic_rows(vec, team)
+            current = self._critic_rows(vec, vec.team_state())
+            final = current
             if info:
                 final = self._critic_rows(vec, info["final_team_state"])
                 for i in np.flatnonzero(info["_episode"]):
@@ -226,15 +220,25 @@ class TeamRows:
                     episodes.append(episode)
                     self.recent.append(episode)
             obs.append(o)
-            teams.append(team)
+            critic.append(current)
             finals.append(final)
             n = vec.n_agents
             parts.append([np.repeat(x, n) for x in (reward, terminated, truncated)])
-        actor, critic = self._rows(obs, teams)
         reward, terminated, truncated = (np.concatenate(x) for x in zip(*parts, strict=True))
         return RowStep(
-            actor, critic, reward, terminated, truncated, np.concatenate(finals), episodes
+            _stack_actor(obs),
+            np.concatenate(critic),
+            reward,
+            terminated,
+            truncated,
+            np.concatenate(finals),
+            episodes,
         )
+
+
+def _stack_actor(obs: list[np.ndarray]) -> np.ndarray:
+    """Each env's observations [M, N, d] as rows [M N, d], the envs in turn."""
+    return np.concatenate([o.reshape(-1, o.shape[-1]) for o in obs])
 
 
 def _eval_rows(config: MappoConfig, count: int, n_agents: int | None):
