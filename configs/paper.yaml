@@ -32,6 +32,8 @@ ops:
       knots: 32
       end_weight: 10.0
       arrive_at_rest: false
+      line_residual: false
+      smoothing: 300.0
       dim: 32
       dim_mults: [1, 2, 4]
       epochs: 100

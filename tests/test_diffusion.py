@@ -12,7 +12,12 @@ from mrdiff.diffusion.model import (
     trajectory_array,
 )
 from mrdiff.diffusion.schedule import NoiseSchedule
-from mrdiff.diffusion.spline import bspline_basis, fit_control_points
+from mrdiff.diffusion.spline import (
+    acceleration_smoother,
+    bspline_basis,
+    fit_control_points,
+    greville_abscissae,
+)
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 
@@ -201,6 +206,7 @@ def _trained_on_toy(prediction: str):
         epochs=100,
         learning_rate=3e-3,
         prediction=prediction,
+        smoothing=0.0,  # the network's own prediction, for the round trips below
         torch_threads=1,
     )
     return train_diffusion(_toy_table(16), config)
@@ -283,3 +289,80 @@ def test_knots_model_generates_smooth_states_with_exact_ends_and_guide_gradients
         DiffusionConfig(knots=8, columns=("x", "y", "vx", "vy"))
     with pytest.raises(ValueError, match="knots must be 0 .off. or >= 4"):
         DiffusionConfig(knots=2)
+
+
+def test_greville_line_is_constant_velocity():
+    times = greville_abscissae(8)
+    assert times[0] == 0 and times[-1] == 1 and (times.diff() > 0).all()
+    # Control points a + b * times make the spline a + b u: evenly spaced states.
+    torch.testing.assert_close(bspline_basis(8, 40) @ times, torch.linspace(0, 1, 40))
+
+
+def test_acceleration_smoother_keeps_the_ends_and_minimises_its_objective():
+    basis, tau = bspline_basis(8, 40), 50.0
+    smoother = acceleration_smoother(basis, tau, start_points=2, goal_points=1)
+    eye = torch.eye(8)
+    # The fixed rows (two at the start, one at the goal) are kept as they are.
+    torch.testing.assert_close(smoother[[0, 1, 7]], eye[[0, 1, 7]])
+    # A plan of constant velocity has no acceleration: it is its own minimiser.
+    line = torch.stack([2 + 3 * greville_abscissae(8), -1 - greville_abscissae(8)], dim=-1)
+    torch.testing.assert_close(smoother @ line, line, atol=1e-5, rtol=0)
+    # Optimality on the free rows: (q - p) + tau A_f'(A q) = 0, A the states' second
+    # differences (the objective's gradient there).
+    p = torch.randn(8, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    q = smoother.double() @ p
+    b = basis.double()
+    accel = b[2:] - 2 * b[1:-1] + b[:-2]
+    gradient = (q - p) + tau * accel.T @ (accel @ q)
+    torch.testing.assert_close(
+        gradient[2:7], torch.zeros(5, 2, dtype=torch.float64), atol=1e-4, rtol=0
+    )
+    assert (accel @ q).square().sum() < (accel @ p).square().sum()
+    torch.testing.assert_close(acceleration_smoother(basis, 0.0), eye)
+    with pytest.raises(ValueError, match="tau must be >= 0, got -1"):
+        acceleration_smoother(basis, -1.0)
+    with pytest.raises(ValueError, match="4 \\+ 4 fixed control points leave none of 8 free"):
+        acceleration_smoother(basis, 1.0, start_points=4, goal_points=4)
+
+
+def _spline_model(**fields) -> TrajectoryDiffusion:
+    fields = {"smoothing": 0.0, **fields}
+    config = DiffusionConfig(knots=8, n_steps=16, dim=8, dim_mults=(1, 2), **fields)
+    return TrajectoryDiffusion(config, 40, torch.tensor([-15.0, -15.0]), torch.tensor([15.0, 15.0]))
+
+
+def test_smoothing_shapes_every_predicted_clean_plan_ends_inpainted():
+    model = _spline_model(smoothing=50.0)
+    x, t = torch.randn(3, 8, 2), torch.tensor([0, 7, 15])
+    cond, out = torch.rand(3, 4) * 2 - 1, torch.randn(3, 8, 2)
+    model.model.forward = lambda x_t, tt, c: out
+    with torch.no_grad():
+        x0 = model.schedule.predict_x0(x, t, model.predict_noise(x, t, cond))
+    # The smoother sees the inpainted ends, not the network's (unused) output there.
+    expected = acceleration_smoother(model.basis, 50.0, start_points=2) @ model.inpaint(out, cond)
+    torch.testing.assert_close(x0, expected, atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="smoothing must be >= 0, got -1"):
+        DiffusionConfig(smoothing=-1.0)
+
+
+def test_line_residual_predicts_the_offset_from_the_constant_speed_line():
+    model = _spline_model(line_residual=True)
+    starts, goals = torch.tensor([[-10.0, -9.0]]), torch.tensor([[-4.0, -6.0]])
+    cond = model.condition(starts, goals)
+    # A network that predicts no offset predicts the straight line, at constant speed (before
+    # the start rows are inpainted at rest).
+    model.model.forward = lambda x_t, tt, c: torch.zeros(len(x_t), 8, 2)
+    x, t = torch.randn(1, 8, 2), torch.tensor([3])
+    with torch.no_grad():
+        x0 = model.schedule.predict_x0(x, t, model.predict_noise(x, t, cond))
+    states = model.states(x0)[0]
+    u = torch.linspace(0, 1, 40)[:, None]
+    torch.testing.assert_close(states, starts + u * (goals - starts), atol=1e-3, rtol=0)
+    # The loss's target is the offset: a network that outputs it exactly has zero loss, one
+    # that outputs the plan itself does not.
+    x0 = model.inpaint(torch.rand(1, 8, 2) * 2 - 1, cond)
+    for output, zero_loss in ((x0 - model.line(cond), True), (x0, False)):
+        model.model.forward = lambda x_t, tt, c, output=output: output
+        assert (model.loss(x0, cond, t=t).item() < 1e-10) == zero_loss
+    with pytest.raises(ValueError, match="line_residual needs a spline .knots > 0. and"):
+        DiffusionConfig(line_residual=True, prediction="v")

@@ -24,7 +24,12 @@ import pandas as pd
 import torch
 
 from mrdiff.diffusion.schedule import NoiseSchedule, ScheduleKind
-from mrdiff.diffusion.spline import bspline_basis, fit_control_points
+from mrdiff.diffusion.spline import (
+    acceleration_smoother,
+    bspline_basis,
+    fit_control_points,
+    greville_abscissae,
+)
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 __all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
@@ -68,6 +73,18 @@ class DiffusionConfig:
     arrive_at_rest: bool = False
     """With knots: inpaint the goal into the last two control points as well, so that the
     spline arrives at rest (its last step shrinks to nothing instead of jumping)."""
+    line_residual: bool = False
+    """With knots and "sample": the network predicts the clean plan's offset from the
+    constant-speed straight line from start to goal instead of the plan itself. Short plans
+    then keep an even speed (no jumps), but plans cut more corners (+2-3 points of wall
+    contact), so it is off; docs/decisions.md, issue 13."""
+    smoothing: float = 300.0
+    """Tau of an acceleration prior on every clean plan the network predicts. Each
+    reverse step replaces the prediction p by argmin_q ||q - p||^2 + tau ||accelerations||^2
+    (the states' second differences, in steps; the inpainted ends fixed; one fixed linear map),
+    so a timing error the network makes is spread over the plan instead of showing as a jump
+    beside the goal. Sampling only: the training is the same. 0: off. 300 was chosen on
+    held-out pairs other than the check's (docs/decisions.md, issue 13)."""
     dim: int = 32
     """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
     over 176 states; docs/decisions.md, issue 13)."""
@@ -109,6 +126,13 @@ class DiffusionConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.knots < 0 or 0 < self.knots < 4:
             raise ValueError(f"knots must be 0 (off) or >= 4 (a cubic spline), got {self.knots}")
+        if self.line_residual and not (self.knots and self.prediction == "sample"):
+            raise ValueError(
+                "line_residual needs a spline (knots > 0) and prediction 'sample', got "
+                f"knots = {self.knots}, prediction = {self.prediction!r}"
+            )
+        if self.smoothing < 0:
+            raise ValueError(f"smoothing must be >= 0, got {self.smoothing}")
         if self.knots and self.columns != ("x", "y"):
             raise ValueError(
                 f"knots = {self.knots} generates positions only: columns must be ('x', 'y'), "
@@ -140,6 +164,17 @@ class TrajectoryDiffusion:
         check_horizon(self.length, config.dim_mults)
         self.basis = bspline_basis(config.knots, horizon) if config.knots else None
         self.rest_rows, self.goal_rows = config.start_rows, config.goal_rows
+        self.line_times = greville_abscissae(config.knots) if config.knots else None
+        self.smoother = (  # over the positions: the spline's, or the H states' (knots = 0)
+            acceleration_smoother(
+                self.basis if config.knots else torch.eye(horizon),
+                config.smoothing,
+                start_points=self.rest_rows,
+                goal_points=self.goal_rows,
+            )
+            if config.smoothing
+            else None
+        )
         self.config, self.horizon = config, horizon
         self.state_dim = len(config.columns)
         self.low, self.high = low.float(), high.float()
@@ -187,6 +222,15 @@ class TrajectoryDiffusion:
         x[:, 0, self._velocity] = zero_velocity
         return x
 
+    def line(self, cond: torch.Tensor) -> torch.Tensor:
+        """[B, K, 2] normalised control points of the constant-speed line from start to goal."""
+        start, goal = cond[:, None, :2], cond[:, None, 2:]
+        return start + self.line_times[None, :, None] * (goal - start)
+
+    def _sample_from_output(self, out: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """The network's predicted clean plan (with line_residual: the line plus its output)."""
+        return out + self.line(cond) if self.config.line_residual else out
+
     def _free_mask(self) -> torch.Tensor:
         """1 where the model generates, 0 where inpainting fixes the value [H, state]."""
         mask = torch.ones(self.length, self.state_dim)
@@ -213,7 +257,7 @@ class TrajectoryDiffusion:
         if self.config.prediction == "epsilon":
             target = noise
         elif self.config.prediction == "sample":
-            target = x0
+            target = x0 if not self.config.line_residual else x0 - self.line(cond)
         else:
             target = self.schedule.v_target(x0, t, noise)
         error = (self.model(x_t, t, cond) - target).square() * mask
@@ -262,13 +306,24 @@ class TrajectoryDiffusion:
         return out
 
     def predict_noise(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those."""
+        """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those;
+        with `smoothing`, the noise of the smoothed clean plan."""
         out = self.model(x, t, cond)
         if self.config.prediction == "epsilon":
-            return out
-        if self.config.prediction == "v":
-            return self.schedule.noise_from_v(x, t, out)
-        return self.schedule.noise_from_x0(x, t, out)
+            eps = out
+        elif self.config.prediction == "v":
+            eps = self.schedule.noise_from_v(x, t, out)
+        else:
+            out = self._sample_from_output(out, cond)
+            eps = self.schedule.noise_from_x0(x, t, out)
+        if self.smoother is None:
+            return eps
+        x0 = out if self.config.prediction == "sample" else self.schedule.predict_x0(x, t, eps)
+        # The fixed rows the smoothing keeps are the inpainted ends, not the network's (unused)
+        # output there.
+        x0 = self.inpaint(x0, cond)
+        x0[..., :2] = self.smoother @ x0[..., :2]
+        return self.schedule.noise_from_x0(x, t, x0)
 
     def _ddpm(self, x, cond, generator, guide: Guide | None):
         for t in reversed(range(self.config.n_steps)):
@@ -345,6 +400,7 @@ def from_checkpoint(stored: dict, *, horizon: int | None = None, state_dim: int 
     raw = dict(stored["config"])
     raw["columns"], raw["dim_mults"] = tuple(raw["columns"]), tuple(raw["dim_mults"])
     raw.setdefault("knots", 0)  # checkpoints from before the spline option
+    raw.setdefault("smoothing", 0.0)  # ... and from before the smoothing, sampled without it
     config = DiffusionConfig(**raw)
     if horizon is not None and horizon != stored["horizon"]:
         raise ValueError(

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["bspline_basis", "fit_control_points"]
+__all__ = ["bspline_basis", "fit_control_points", "acceleration_smoother", "greville_abscissae"]
 
 
 def bspline_basis(n_control: int, horizon: int, degree: int = 3) -> torch.Tensor:
@@ -48,6 +48,15 @@ def bspline_basis(n_control: int, horizon: int, degree: int = 3) -> torch.Tensor
     return torch.tensor(basis, dtype=torch.float32)
 
 
+def greville_abscissae(n_control: int, degree: int = 3) -> torch.Tensor:
+    """[K] times in [0, 1] of the control points: the spline with control points
+    a + b * greville is the line a + b u, so constant velocity, exactly."""
+    interior = np.linspace(0.0, 1.0, n_control - degree + 1)
+    knots = np.r_[np.zeros(degree), interior, np.ones(degree)]
+    windows = np.lib.stride_tricks.sliding_window_view(knots[1:-1], degree)
+    return torch.tensor(windows.mean(axis=1), dtype=torch.float32)
+
+
 def fit_control_points(
     basis: torch.Tensor, states: torch.Tensor, *, start_points: int = 1, goal_points: int = 1
 ) -> torch.Tensor:
@@ -63,3 +72,34 @@ def fit_control_points(
     fixed_start = first.expand(-1, start_points, -1)
     fixed_goal = last.expand(-1, goal_points, -1)
     return torch.cat([fixed_start, solution.solution.float(), fixed_goal], dim=1)
+
+
+def acceleration_smoother(
+    basis: torch.Tensor, tau: float, *, start_points: int = 1, goal_points: int = 1
+) -> torch.Tensor:
+    """S [K, K]: control points p -> the q that minimises ||q - p||^2 + tau ||a(q)||^2, with
+    a(q) the second differences of the H states B q (their accelerations per step^2) and the
+    first `start_points` and last `goal_points` control points (the inpainted ends) fixed.
+
+    Free rows f, fixed rows e: q_f = (I + tau A_f'A_f)^-1 (p_f - tau A_f'A_e p_e), A = D2 B.
+    Second differences vanish on constants, so S keeps constants (S 1 = 1) and commutes with
+    a per-dimension affine normalisation; a plan of constant velocity is kept as it is."""
+    horizon, n_control = basis.shape
+    if tau < 0:
+        raise ValueError(f"the smoothing tau must be >= 0, got {tau}")
+    if start_points + goal_points >= n_control:
+        raise ValueError(
+            f"{start_points} + {goal_points} fixed control points leave none of {n_control} free"
+        )
+    b = basis.double()
+    accel = b[2:] - 2 * b[1:-1] + b[:-2]  # [H-2, K]
+    free = torch.zeros(n_control, dtype=torch.bool)
+    free[start_points : n_control - goal_points] = True
+    a_free, a_fixed = accel[:, free], accel[:, ~free]
+    inverse = torch.linalg.inv(torch.eye(int(free.sum()), dtype=b.dtype) + tau * a_free.T @ a_free)
+    smoother = torch.eye(n_control, dtype=b.dtype)
+    rows = free.nonzero().squeeze(1)
+    smoother[rows] = 0.0
+    smoother[rows[:, None], free.nonzero().T] = inverse
+    smoother[rows[:, None], (~free).nonzero().T] = -tau * inverse @ a_free.T @ a_fixed
+    return smoother.float()

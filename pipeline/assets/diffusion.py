@@ -43,6 +43,8 @@ class DiffusionStageConfig(EdgeConfig):
     knots: int = library_field(DiffusionConfig, "knots", ge=0)
     end_weight: float = library_field(DiffusionConfig, "end_weight", gt=0)
     arrive_at_rest: bool = library_field(DiffusionConfig, "arrive_at_rest")
+    line_residual: bool = library_field(DiffusionConfig, "line_residual")
+    smoothing: float = library_field(DiffusionConfig, "smoothing", ge=0)
     dim: int = library_field(DiffusionConfig, "dim", ge=1)
     dim_mults: list[Annotated[int, Ge(1)]] = library_field(
         DiffusionConfig, "dim_mults", min_length=1
@@ -72,6 +74,8 @@ class DiffusionStageConfig(EdgeConfig):
             knots=self.knots,
             end_weight=self.end_weight,
             arrive_at_rest=self.arrive_at_rest,
+            line_residual=self.line_residual,
+            smoothing=self.smoothing,
             dim=self.dim,
             dim_mults=tuple(self.dim_mults),
             epochs=self.epochs,
@@ -93,7 +97,7 @@ def held_out_quality(model, maze: Maze, n: int, seed: int) -> tuple[dict, tuple]
 
 
 @dg.asset(
-    code_version="3",
+    code_version="4",
     owners=["team:mrdiff"],
     group_name="diffusion",
     kinds={"pytorch", "mlflow"},
