@@ -76,6 +76,8 @@ bench: install
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
+	$(PY) benchmarks/diffusion_end_trace.py   # needs diffusion_checkpoint and trajectories
+	$(PY) benchmarks/diffusion_smoothing.py   # needs diffusion_checkpoint
 	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans
 	$(PY) benchmarks/guidance_anatomy.py   # needs diffusion_checkpoint and mappo_critic
 	$(PY) benchmarks/planning_scale.py   # needs diffusion_checkpoint and the set mappo_critic

@@ -173,8 +173,9 @@ class DiffusionCheckConfig(EdgeConfig):
     )
 
 
-# Not blocking: the plans fall short of the step target today (docs/decisions.md), and the
-# paper's experiment downstream should still run and show its numbers beside the failure.
+# Not blocking: another maze or profile may fall short of these targets (2.5 % of plans on
+# other pairs still jump, docs/decisions.md), and the experiment downstream should still run
+# and show its numbers beside the failure.
 @dg.asset_check(asset=diffusion_checkpoint, name="plan_quality")
 def diffusion_plan_quality(
     config: DiffusionCheckConfig, diffusion_checkpoint: dict

@@ -1,0 +1,79 @@
+"""The plan-quality figures of one trained diffusion model under several smoothing taus.
+
+Smoothing acts at sampling only, so one model serves every tau. The taus are compared on
+held-out pairs drawn with seeds other than the check's (7777), so that the check's pairs
+stay a test; `--seeds 7777` reports them. Figures are means over the seeds' pairs (the
+largest step and the largest ratio: the largest over them). E.g., on the pipeline's model:
+
+  MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
+      benchmarks/diffusion_smoothing.py --taus 0 30 100 300 1000
+
+`--checkpoint PATH` takes a model saved by `diffusion_variants.py save=PATH` instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import dagster as dg
+import numpy as np
+import torch
+
+from mrdiff.diffusion.model import TrajectoryDiffusion, from_checkpoint
+from mrdiff.envs.maze_nav import MazeNavConfig
+from mrdiff.maze import load_maze
+from mrdiff.metrics import plan_quality
+from pipeline.assets.diffusion import max_plan_step
+from pipeline.storage import load_latest
+
+
+def with_smoothing(stored: dict, tau: float) -> TrajectoryDiffusion:
+    """The stored model, sampling with smoothing tau (its weights unchanged)."""
+    config = {**stored["config"], "smoothing": tau}
+    return from_checkpoint({**stored, "config": config})
+
+
+def quality(model: TrajectoryDiffusion, maze, seeds: list[int], pairs: int) -> dict[str, float]:
+    """Plan quality over `pairs` held-out pairs per seed (each seed also seeds the noise)."""
+    rows = []
+    for seed in seeds:
+        starts, goals = MazeNavConfig().sample_pairs(maze, pairs, np.random.default_rng(seed))
+        plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
+        rows.append(plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step()))
+    largest = ("max_step_m", "max_step_ratio", "start_error_m", "goal_error_m")
+    return {
+        key: float(max(r[key] for r in rows) if key in largest else np.mean([r[key] for r in rows]))
+        for key in rows[0]
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--taus", type=float, nargs="+", default=[0, 30, 100, 300, 1000])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1234, 4321, 2468, 1357])
+    parser.add_argument("--pairs", type=int, default=100, help="pairs per seed")
+    parser.add_argument("--maze", default="paper")
+    parser.add_argument("--checkpoint", help="a saved checkpoint (default: the pipeline's)")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.checkpoint:
+        stored = torch.load(args.checkpoint, weights_only=True)
+    else:
+        stored = load_latest(dg.DagsterInstance.get(), "diffusion_checkpoint")
+    maze = load_maze(args.maze)
+    print(f"seeds {args.seeds}, {args.pairs} pairs each, maze {args.maze}")
+    print("| tau | wall contact | plans in a wall | largest step m | largest ratio | jump share |")
+    print("|---|---|---|---|---|---|")
+    for tau in args.taus:
+        q = quality(with_smoothing(stored, tau), maze, args.seeds, args.pairs)
+        print(
+            f"| {tau:g} | {100 * q['wall_contact_share']:.2f} % | "
+            f"{100 * q['plans_in_wall_share']:.1f} % | {q['max_step_m']:.2f} | "
+            f"{q['max_step_ratio']:.2f} | {100 * q['jump_share']:.2f} % |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
