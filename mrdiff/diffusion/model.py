@@ -83,8 +83,10 @@ class DiffusionConfig:
     reverse step replaces the prediction p by argmin_q ||q - p||^2 + tau ||accelerations||^2
     (the states' second differences, in steps; the inpainted ends fixed; one fixed linear map),
     so a timing error the network makes is spread over the plan instead of showing as a jump
-    beside the goal. Sampling only: the training is the same. 0: off. 300 was chosen on
-    held-out pairs other than the check's (docs/decisions.md, issue 13)."""
+    beside the goal. The first term runs over the rows the network denoises (32 control points
+    with knots, else the 176 states), so a tau is not the same strength in both. Sampling
+    only: the training is the same. 0: off. 300 was chosen with knots = 32 on held-out pairs
+    other than the check's (docs/decisions.md, issue 13)."""
     dim: int = 32
     """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
     over 176 states; docs/decisions.md, issue 13)."""
