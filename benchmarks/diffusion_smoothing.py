@@ -9,11 +9,14 @@ largest step and the largest ratio: the largest over them). E.g., on the pipelin
       benchmarks/diffusion_smoothing.py --taus 0 30 100 300 1000
 
 `--checkpoint PATH` takes a model saved by `diffusion_variants.py save=PATH` instead.
+`--time N` prints instead the seconds of one sample of N plans per tau, the taus taken in
+turn 4 times (the median), so that what the smoothing costs is measured side by side.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
 import dagster as dg
 import numpy as np
@@ -47,6 +50,19 @@ def quality(model: TrajectoryDiffusion, maze, seeds: list[int], pairs: int) -> d
     }
 
 
+def sample_seconds(stored: dict, taus: list[float], n: int, repeats: int = 4) -> dict:
+    """{tau: median seconds of one sample of n plans}, the taus interleaved per repeat."""
+    models = {tau: with_smoothing(stored, tau) for tau in taus}
+    starts, goals = torch.full((n, 2), -10.0), torch.full((n, 2), 10.0)
+    seconds = {tau: [] for tau in taus}
+    for repeat in range(repeats):
+        for tau, model in models.items():
+            begin = time.perf_counter()
+            model.sample(starts, goals, seed=repeat)
+            seconds[tau].append(time.perf_counter() - begin)
+    return {tau: float(np.median(values)) for tau, values in seconds.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--taus", type=float, nargs="+", default=[0, 30, 100, 300, 1000])
@@ -55,12 +71,17 @@ def main() -> None:
     parser.add_argument("--maze", default="paper")
     parser.add_argument("--checkpoint", help="a saved checkpoint (default: the pipeline's)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--time", type=int, metavar="N", help="time a sample of N plans")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.checkpoint:
         stored = torch.load(args.checkpoint, weights_only=True)
     else:
         stored = load_latest(dg.DagsterInstance.get(), "diffusion_checkpoint")
+    if args.time:
+        for tau, seconds in sample_seconds(stored, args.taus, args.time).items():
+            print(f"tau {tau:g}: {seconds:.2f} s for {args.time} plans (median of 4)")
+        return
     maze = load_maze(args.maze)
     print(f"seeds {args.seeds}, {args.pairs} pairs each, maze {args.maze}")
     print("| tau | wall contact | plans in a wall | largest step m | largest ratio | jump share |")

@@ -54,3 +54,8 @@ def test_figures_are_means_over_seeds_and_the_largest_step_is_the_largest():
     assert q["max_step_m"] == max(r["max_step_m"] for r in rows)
     assert np.isclose(q["wall_contact_share"], np.mean([r["wall_contact_share"] for r in rows]))
     assert q["goal_error_m"] < 1e-4  # inpainted
+
+
+def test_sample_seconds_times_every_tau():
+    seconds = diffusion_smoothing.sample_seconds(_stored(), [0.0, 10.0], 2, repeats=1)
+    assert sorted(seconds) == [0.0, 10.0] and all(s > 0 for s in seconds.values())
