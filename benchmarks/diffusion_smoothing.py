@@ -23,10 +23,8 @@ import numpy as np
 import torch
 
 from mrdiff.diffusion.model import TrajectoryDiffusion, from_checkpoint
-from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
-from mrdiff.metrics import plan_quality
-from pipeline.assets.diffusion import max_plan_step
+from pipeline.assets.diffusion import held_out_quality
 from pipeline.storage import load_latest
 
 
@@ -37,12 +35,8 @@ def with_smoothing(stored: dict, tau: float) -> TrajectoryDiffusion:
 
 
 def quality(model: TrajectoryDiffusion, maze, seeds: list[int], pairs: int) -> dict[str, float]:
-    """Plan quality over `pairs` held-out pairs per seed (each seed also seeds the noise)."""
-    rows = []
-    for seed in seeds:
-        starts, goals = MazeNavConfig().sample_pairs(maze, pairs, np.random.default_rng(seed))
-        plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
-        rows.append(plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step()))
+    """The check's plan quality (`held_out_quality`) on `pairs` pairs per seed, over seeds."""
+    rows = [held_out_quality(model, maze, pairs, seed)[0] for seed in seeds]
     largest = ("max_step_m", "max_step_ratio", "start_error_m", "goal_error_m")
     return {
         key: float(max(r[key] for r in rows) if key in largest else np.mean([r[key] for r in rows]))

@@ -311,16 +311,16 @@ class TrajectoryDiffusion:
         """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those;
         with `smoothing`, the noise of the smoothed clean plan."""
         out = self.model(x, t, cond)
-        if self.config.prediction == "epsilon":
-            eps = out
-        elif self.config.prediction == "v":
-            eps = self.schedule.noise_from_v(x, t, out)
+        if self.config.prediction == "sample":
+            x0 = self._sample_from_output(out, cond)
+            if self.smoother is None:
+                return self.schedule.noise_from_x0(x, t, x0)
         else:
-            out = self._sample_from_output(out, cond)
-            eps = self.schedule.noise_from_x0(x, t, out)
-        if self.smoother is None:
-            return eps
-        x0 = out if self.config.prediction == "sample" else self.schedule.predict_x0(x, t, eps)
+            v_prediction = self.config.prediction == "v"
+            eps = self.schedule.noise_from_v(x, t, out) if v_prediction else out
+            if self.smoother is None:
+                return eps
+            x0 = self.schedule.predict_x0(x, t, eps)
         # The fixed rows the smoothing keeps are the inpainted ends, not the network's (unused)
         # output there.
         x0 = self.inpaint(x0, cond)

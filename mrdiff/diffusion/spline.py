@@ -84,7 +84,7 @@ def acceleration_smoother(
     Free rows f, fixed rows e: q_f = (I + tau A_f'A_f)^-1 (p_f - tau A_f'A_e p_e), A = D2 B.
     Second differences vanish on constants, so S keeps constants (S 1 = 1) and commutes with
     a per-dimension affine normalisation; a plan of constant velocity is kept as it is."""
-    horizon, n_control = basis.shape
+    n_control = basis.shape[1]
     if tau < 0:
         raise ValueError(f"the smoothing tau must be >= 0, got {tau}")
     if start_points + goal_points >= n_control:
@@ -97,9 +97,8 @@ def acceleration_smoother(
     free[start_points : n_control - goal_points] = True
     a_free, a_fixed = accel[:, free], accel[:, ~free]
     inverse = torch.linalg.inv(torch.eye(int(free.sum()), dtype=b.dtype) + tau * a_free.T @ a_free)
-    smoother = torch.eye(n_control, dtype=b.dtype)
+    smoother = torch.eye(n_control, dtype=b.dtype)  # the fixed rows: kept as they are
     rows = free.nonzero().squeeze(1)
-    smoother[rows] = 0.0
     smoother[rows[:, None], free.nonzero().T] = inverse
     smoother[rows[:, None], (~free).nonzero().T] = -tau * inverse @ a_free.T @ a_fixed
     return smoother.float()
