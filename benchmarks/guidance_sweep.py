@@ -23,9 +23,10 @@ import mlflow
 
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.evaluation import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.maze import load_maze
-from mrdiff.planning import PlanningConfig, evaluate_plans, load_scenario, plan_scenario, summarise
+from mrdiff.planning import PlanningConfig, load_scenario, plan_scenario
 from pipeline import home
 from pipeline.storage import load_latest
 

@@ -21,8 +21,8 @@ import json
 import dagster as dg
 import numpy as np
 
+from mrdiff.evaluation import evaluate_plans, joint_positions
 from mrdiff.metrics import nearest_neighbour_distance
-from mrdiff.planning import evaluate_plans, joint_positions
 from pipeline.storage import load_latest
 
 GOAL_RADIUS = 0.5

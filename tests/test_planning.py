@@ -6,6 +6,7 @@ import torch
 from mrdiff.critic import Critic
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.diffusion.schedule import NoiseSchedule
+from mrdiff.evaluation import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide, clip_per_state
 from mrdiff.joint_state import block_dim
 from mrdiff.maze import Maze, load_maze
@@ -15,10 +16,8 @@ from mrdiff.planning import (
     PlanningConfig,
     Scenario,
     ScenarioError,
-    evaluate_plans,
     load_scenario,
     plan_scenario,
-    summarise,
 )
 
 OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mrdiff.planning import summarise
+from mrdiff.evaluation import summarise
 from mrdiff.stats import bootstrap_interval, paired_comparison, signed_rank_p
 
 

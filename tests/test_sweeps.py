@@ -10,7 +10,7 @@ import pytest
 import yaml
 from tiny_profile import TINY_PIPELINE_OPS
 
-from mrdiff.planning import choose_guidance_scale, sweep_summary
+from mrdiff.evaluation import choose_guidance_scale, sweep_summary
 from pipeline import home
 from pipeline.assets.sweep import PartitionEntry, check_one_sweep
 from pipeline.definitions import defs

@@ -11,6 +11,7 @@ from pydantic import Field
 
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.evaluation import evaluate_plans, joint_positions, summarise
 from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.metrics import RHO_AGENT
@@ -19,11 +20,8 @@ from mrdiff.planning import (
     PlanningConfig,
     Scenario,
     ScenarioError,
-    evaluate_plans,
-    joint_positions,
     load_scenario,
     plan_scenario,
-    summarise,
 )
 from mrdiff.plots import plot_joint_plans, plot_nearest_neighbour, plot_rates
 from pipeline.assets.coordination import mappo_critic

@@ -1,0 +1,147 @@
+"""Evaluation of joint plans: the metric_table rows, their summary against the baseline with
+paired confidence measures, and the lambda sweep's summary and choice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from mrdiff.maze import load_maze
+from mrdiff.metrics import interference
+from mrdiff.stats import paired_comparison
+
+__all__ = [
+    "joint_positions",
+    "evaluate_plans",
+    "summarise",
+    "paired_deltas",
+    "sweep_summary",
+    "choose_guidance_scale",
+]
+
+
+def joint_positions(plans: pd.DataFrame) -> dict[tuple, np.ndarray]:
+    """(scenario, method, repeat) -> positions [N, H, 2] from a guided_plans table."""
+    out = {}
+    ordered = plans.sort_values(["scenario", "method", "repeat", "agent", "t"])
+    for key, group in ordered.groupby(["scenario", "method", "repeat"], sort=False):
+        n, horizon = group.agent.nunique(), group.t.nunique()
+        out[key] = group[["x", "y"]].to_numpy(float).reshape(n, horizon, 2)
+    return out
+
+
+def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
+    """metric_table: one row per (scenario, method, repeat) with the interference metrics."""
+    rows, mazes = [], {}
+    firsts = plans[plans.t == 0].sort_values(["scenario", "method", "repeat", "agent"])
+    by_key = {k: g for k, g in firsts.groupby(["scenario", "method", "repeat"], sort=False)}
+    for (scenario, method, repeat), positions in joint_positions(plans).items():
+        first = by_key[(scenario, method, repeat)]
+        maze_name = first.maze.iloc[0]
+        maze = mazes.setdefault(maze_name, load_maze(maze_name))
+        goals = first[["goal_x", "goal_y"]].to_numpy(float)
+        metrics = interference(positions, goals, maze)
+        rows.append(
+            {
+                "scenario": scenario,
+                "method": method,
+                "repeat": int(repeat),
+                **metrics,
+                "plan_seconds": float(first.plan_seconds.iloc[0]),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std per (scenario, method), with each rate's delta to that scenario's baseline
+    (points), its relative change (delta / baseline) and the paired measures of
+    `paired_deltas`."""
+    columns = [
+        "r_agent",
+        "r_obs",
+        "goal_error_m",
+        "min_separation_m",
+        "path_length_m",
+        "in_wall_pct",
+        "plan_seconds",
+    ]
+    summary = metrics.groupby(["scenario", "method"])[columns].agg(["mean", "std"])
+    summary.columns = [f"{c}_{stat}" for c, stat in summary.columns]
+    summary = summary.reset_index()
+    for column in ("r_agent", "r_obs"):
+        baseline = summary[summary.method == "baseline"].set_index("scenario")[f"{column}_mean"]
+        reference = summary.scenario.map(baseline)
+        summary[f"{column}_delta"] = summary[f"{column}_mean"] - reference
+        # The relative change; NaN where the baseline's rate is 0.
+        summary[f"{column}_relative"] = summary[f"{column}_delta"] / reference.where(reference > 0)
+    return summary.merge(paired_deltas(metrics), on=["scenario", "method"], how="left")
+
+
+PAIRED = ("r_agent", "r_obs", "path_length_m")
+"""The metrics whose method-minus-baseline difference gets a paired confidence measure."""
+
+
+def paired_deltas(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
+    """Per (scenario, method) other than baseline: for each of PAIRED, the std of the
+    per-repeat difference to the baseline of the same repeat (same noise), its bootstrap
+    interval (`{m}_ci_low`, `{m}_ci_high`) and signed-rank p-value (`{m}_p`); empty columns
+    where a scenario has no baseline or fewer than 2 shared repeats."""
+    rows = []
+    for (scenario, method), group in metrics.groupby(["scenario", "method"]):
+        base = metrics[(metrics.scenario == scenario) & (metrics.method == "baseline")]
+        pairs = group.merge(base, on="repeat", suffixes=("", "_base"))
+        row = {"scenario": scenario, "method": method}
+        if method != "baseline" and len(pairs) >= 2:
+            for name in PAIRED:
+                stats = paired_comparison(pairs[f"{name}_base"], pairs[name], confidence=confidence)
+                row |= {
+                    f"{name}_delta_std": stats["delta_std"],
+                    f"{name}_ci_low": stats["ci_low"],
+                    f"{name}_ci_high": stats["ci_high"],
+                    f"{name}_p": stats["p_signed_rank"],
+                }
+        rows.append(row)
+    columns = ["scenario", "method"] + [
+        f"{name}_{stat}" for name in PAIRED for stat in ("delta_std", "ci_low", "ci_high", "p")
+    ]
+    return pd.DataFrame(rows).reindex(columns=columns)
+
+
+def sweep_summary(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std of R_agent and R_obs per scenario and ``guidance_scale`` of a lambda
+    sweep's metric rows, with each mean's delta to that scenario's lambda = 0 (no guidance:
+    the baseline). Rows without a ``scenario`` column count as one scenario."""
+    metrics = metrics.assign(scenario=metrics.get("scenario", "validation"))
+    baselines = metrics[metrics.guidance_scale == 0].scenario.unique()
+    missing = sorted(set(metrics.scenario) - set(baselines))
+    if missing:
+        raise ValueError(
+            f"the sweep needs its lambda = 0 rows (the baseline) to take deltas; scenarios "
+            f"{missing} have none"
+        )
+    grouped = metrics.groupby(["scenario", "guidance_scale"])[["r_agent", "r_obs"]]
+    summary = grouped.agg(["mean", "std"])
+    summary.columns = [f"{c}_{stat}" for c, stat in summary.columns]
+    summary = summary.reset_index().sort_values(["scenario", "guidance_scale"], ignore_index=True)
+    base = summary[summary.guidance_scale == 0].set_index("scenario")
+    for rate in ("r_agent", "r_obs"):
+        summary[f"{rate}_delta"] = summary[f"{rate}_mean"] - summary.scenario.map(
+            base[f"{rate}_mean"]
+        )
+    return summary
+
+
+def choose_guidance_scale(summary: pd.DataFrame, *, max_obs_rise: float) -> float:
+    """The lambda with the largest mean R_agent drop over the sweep's scenarios among those
+    that lower R_agent on every scenario with an R_obs rise within max_obs_rise points on
+    every one (the criterion of docs/decisions.md); the smaller lambda on a tie; 0 when no
+    lambda qualifies."""
+    fine = (summary.r_obs_delta <= max_obs_rise) & (summary.r_agent_delta < 0)
+    per_scale = summary.assign(fine=fine).groupby("guidance_scale")
+    allowed = per_scale.fine.all()
+    drops = per_scale.r_agent_delta.mean()[allowed]
+    if drops.empty:
+        return 0.0
+    ranked = drops.reset_index().sort_values(["r_agent_delta", "guidance_scale"])
+    return float(ranked.iloc[0].guidance_scale)
