@@ -1,8 +1,9 @@
 """Train one diffusion variant on the latest `trajectories` and print the plan-quality
 check's figures on its held-out pairs, without touching the pipeline's state.
 
-Every variant in docs/decisions.md (issue 13) was measured with this script. Keys are
-`DiffusionConfig` fields, values YAML (lists for tuples), e.g.
+Every variant in docs/decisions.md ("The paper's experiment as the paper ran it") was
+measured with this script. Keys are `DiffusionConfig` fields, values YAML (lists for tuples),
+e.g.
 
   MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
       benchmarks/diffusion_variants.py epochs=40 end_weight=1 torch_threads=1

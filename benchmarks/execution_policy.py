@@ -1,4 +1,4 @@
-"""Tracking a plan with the trained single-agent policy against pure pursuit (issue 15).
+"""Tracking a plan with the trained single-agent policy against pure pursuit.
 
 The maze policy (single_agent_policy) was trained to reach a goal along the geodesic route;
 to follow a plan it is given the plan instead: its "goal" is a carrot, the plan's state

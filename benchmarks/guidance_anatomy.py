@@ -1,4 +1,4 @@
-"""Where the guide acts and what it costs: the measurements behind issue 14's guidance.
+"""Where the guide acts and what it costs: the measurements behind the clean-space guide.
 
 On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (run `make run`):
 1. the schedule: at step t, Sigma_t (what scales the noisy guide's term) beside the

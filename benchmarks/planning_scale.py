@@ -1,4 +1,4 @@
-"""Plan time and peak memory of one joint plan against the team size N (issue 17).
+"""Plan time and peak memory of one joint plan against the team size N.
 
 On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make run`; the
 critic must be the set critic, `critic: set`). For each N, a team of N robots on a 1 m grid

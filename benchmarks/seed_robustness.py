@@ -11,7 +11,7 @@ Each seed costs one diffusion and one MAPPO training (about 13 min on a quiet 2-
 a seed already materialised with the same code and config is a cache hit. The first seed is
 materialised again last (a cache hit), so the home's latest assets are the profile's own.
 
-The joint and the set critic side by side at N = 4 (issue 17's equivalence) are two runs:
+The joint and the set critic side by side at N = 4 (do they guide alike?) are two runs:
 `--critic joint --scenarios paper` and `--critic set --scenarios paper`; each row also gives
 the seed's MAPPO team's 4-robot formation error.
 

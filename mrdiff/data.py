@@ -2,7 +2,7 @@
 
 Schema (DESIGN section 3), one row per trajectory and timestep:
 traj_id int32, t int16, x y yaw vx vy float32, start_x start_y goal_x goal_y float32.
-Every trajectory has exactly `horizon` rows and spans them (issue 13): t = 0 is the start,
+Every trajectory has exactly `horizon` rows and spans them: t = 0 is the start,
 at rest, t = H-1 is exactly the goal, and the robot moves at every step in between. A
 rollout is cut at arrival, its last gap to the goal closed at its last speed, and resampled
 in time so that arrival lands on t = H-1 (`span_horizon`): the policy's own speed profile,

@@ -1,4 +1,4 @@
-"""A team-size-free critic: V of any N >= 2 robots, invariant to their order (issue 17).
+"""A team-size-free critic: V of any N >= 2 robots, invariant to their order.
 
 The joint critic (mrdiff/critic.py) reads a fixed layout of exactly N robots. This one reads
 the team state of `mrdiff.joint_state.team_state`, one row per robot, and is built from

@@ -1,4 +1,4 @@
-"""Fault paths of the pipeline (issue 7 section 3) under real Dagster, MLflow and the store.
+"""Fault paths of the pipeline under real Dagster, MLflow and the store.
 
 A module fixture starts a real MLflow tracking server and runs the tiny six-asset pipeline
 against it once; the tracking, unreachable-server and corrupted-value tests share that run.

@@ -34,7 +34,7 @@ def test_no_route_is_a_clear_error():
 
 
 def test_the_shipped_maze_shares_one_route_and_twin_splits_it():
-    """The design claim of issue 13: on `paper` the robots share a route, so spanning the
+    """The maze's design claim: on `paper` the robots share a route, so spanning the
     horizon makes them interfere; on `twin` the cross splits 2-2 around the core."""
     scenario = load_scenario("paper")
     rate = {
@@ -53,8 +53,8 @@ def test_the_shipped_maze_shares_one_route_and_twin_splits_it():
 
 
 def test_the_validation_variant_of_paper_shares_its_route_from_other_places():
-    """`convoy` (issue 14) can show the effect guidance removes: its robots share the route
-    too, from starts and goals none of which is a `paper` robot's."""
+    """`convoy` (a validation scenario) can show the effect guidance removes: its robots
+    share the route too, from starts and goals none of which is a `paper` robot's."""
     convoy, paper = load_scenario("convoy"), load_scenario("paper")
     assert convoy.maze == paper.maze and convoy.n_robots == paper.n_robots
     for ours, theirs in ((convoy.starts(), paper.starts()), (convoy.goals(), paper.goals())):
@@ -68,7 +68,7 @@ def test_the_validation_variant_of_paper_shares_its_route_from_other_places():
 
 @pytest.mark.parametrize("name, variant", [("team8", "convoy8"), ("team16", "convoy16")])
 def test_the_team_scenarios_and_their_validation_variants(name, variant):
-    """issue 17: 8 and 16 robots about 1.5 m apart on `paper`'s shared route, and for each a
+    """8 and 16 robots about 1.5 m apart on `paper`'s shared route, and for each a
     validation variant of the same size from other places whose oracle interferes too."""
     team, other = load_scenario(name), load_scenario(variant)
     assert team.n_robots == other.n_robots == int(name.removeprefix("team"))

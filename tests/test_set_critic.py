@@ -1,4 +1,4 @@
-"""The set critic (issue 17): any team size, order-free, padding-free, and its training rows."""
+"""The set critic: any team size, order-free, padding-free, and its training rows."""
 
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""The Dagster and MLflow UIs on a real pipeline run (issue 7 section 1), no mocks.
+"""The Dagster and MLflow UIs on a real pipeline run, no mocks.
 
 One dagster-webserver on the `-m pipeline` code location and one MLflow server share an
 isolated mrdiff home. The tiny profile is materialised once, launched through the GraphQL

@@ -1,7 +1,7 @@
 """A clamped uniform B-spline in time: K control points -> H states, a fixed linear map.
 
 With `DiffusionConfig.knots = K` the network denoises K control points [K, 2] instead of H
-states (issue 13, as Motion Planning Diffusion parameterises its trajectories): a plan is
+states (as Motion Planning Diffusion parameterises its trajectories): a plan is
 smooth by construction, so no step can jump next to an inpainted end. The spline is clamped,
 so it starts on its first control point and ends on its last one: inpainting the start and
 goal there makes the plan's first and last states exact. Gradients of anything computed on

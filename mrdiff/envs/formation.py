@@ -14,7 +14,7 @@ Agent i's block of the joint state (mrdiff/joint_state.py) with every 2-vector r
 the robot's frame, then the previous action (2). With `neighbours = k` the block's
 neighbour part is instead the k nearest other robots' relative position and velocity and a
 presence flag (5 k, zeros past N - 1): the same width for every team size, for a shared
-actor over teams of 2 to 16 (issue 17).
+actor over teams of 2 to 16 (the set critic's training, docs/decisions.md).
 
 ## State
 `state()` is `joint_state(positions, velocities, target, offsets)`: world frame, the same

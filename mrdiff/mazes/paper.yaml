@@ -7,7 +7,8 @@
 # upper-right room one route is clearly shortest, along the bottom corridor and up the
 # right one (35.8 m): the paper scenario's four robots share it. The outer ring is the
 # second route (46.7 m, 30 % longer). `twin` is the first layout, with two mirror-image
-# shortest routes either side of the core (issue 13 measured why that split the robots).
+# shortest routes either side of the core, which split the robots (measured in
+# docs/decisions.md, "The paper's experiment as the paper ran it").
 #
 # Format: `arena` is [xmin, ymin, xmax, ymax]; the outer boundary walls are implied by it.
 # Each wall is an axis-aligned box [xmin, ymin, xmax, ymax] inside the arena, in metres.

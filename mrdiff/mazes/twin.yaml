@@ -1,4 +1,5 @@
-# The first `paper` maze, kept as `twin` for the ablation of issue 13.
+# The first `paper` maze, kept as `twin` for the ablation of the shared route
+# (docs/decisions.md, "The paper's experiment as the paper ran it").
 # 30 m x 30 m, coordinates [-15, 15] on x and y.
 #
 # An outer ring of 3.5 m corridors runs round the arena; inside it a central ring of 4 m

@@ -6,7 +6,7 @@ actor is shared, the id lets it tell the formation places apart); the critic see
 joint state of the copy, the same for every agent of that copy, so V is one scalar per
 joint state. Every row gets the team reward.
 
-With `critic = "set"` (issue 17) the critic is the set critic of mrdiff/set_critic.py and
+With `critic = "set"` (any team size) the critic is the set critic of mrdiff/set_critic.py and
 `TeamRows` trains it on teams of every size in `team_sizes` at once: one env per size,
 each size with the same number of copies. The actor then observes its k nearest
 neighbours instead of every robot and no agent id, so one actor fits every team size; the
@@ -73,8 +73,8 @@ class MappoConfig:
     eval_seed: int = 20_250
     """Seed of the evaluation episodes' starts and targets."""
     critic: CriticKind = "set"
-    """"set": the set critic of any team size, trained on every size in team_sizes (issue
-    17). "joint": V over the joint state of env.n_agents robots, the paper's layout."""
+    """"set": the set critic of any team size, trained on every size in team_sizes.
+    "joint": V over the joint state of env.n_agents robots, the paper's layout."""
     team_sizes: tuple[int, ...] = (2, 3, 4, 6, 8, 12, 16)
     """"set" only: the team sizes trained together, num_envs // len(team_sizes) copies each
     (at least 1); 4 robots keep the paper's cross, other sizes a 1.5 m grid."""

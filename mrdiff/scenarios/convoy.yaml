@@ -2,8 +2,8 @@
 # the same kind of trip as `paper`, from the lower-left room to the upper-right room along
 # the one shared route, but from other starts to other goals and in another formation: four
 # robots abreast, 1.2 m apart on a line across the direction of travel. `ring`'s baseline
-# interferes too little to rank the settings that remove all of it (issue 14,
-# docs/decisions.md); this one's shortest-route oracle interferes at 68.9 %.
+# interferes too little to rank the settings that remove all of it (docs/decisions.md,
+# "The guided drop"); this one's shortest-route oracle interferes at 68.9 %.
 name: convoy
 maze: paper
 start: [-11.5, -10.5]   # group centroid (m)

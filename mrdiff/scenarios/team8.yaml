@@ -1,4 +1,4 @@
-# 8 robots (issue 17) on `paper`'s trip: from the lower-left room to the upper-right room
+# 8 robots on `paper`'s trip: from the lower-left room to the upper-right room
 # along the one shared route. A 4 x 2 grid, 1.5 m between neighbouring places; robot i
 # keeps its offset from the group centroid at its start and at its goal, as in `paper`.
 name: team8

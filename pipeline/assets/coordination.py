@@ -129,7 +129,7 @@ def _gradient_figure(stored: dict):
 
 
 @dg.asset(
-    code_version="2",  # 2: the set critic of any team size (issue 17)
+    code_version="2",  # 2: the set critic of any team size
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "mlflow"},

@@ -81,7 +81,7 @@ class LambdaSweepConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="3",  # 3: the guidance space (issue 14)
+    code_version="3",  # 3: the guidance space (clean or noisy)
     group_name=GROUP,
     partitions_def=LAMBDAS,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -198,7 +198,7 @@ class SweepSummaryConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="2",  # 2: one curve per validation scenario (issue 14)
+    code_version="2",  # 2: one curve per validation scenario
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     owners=["team:mrdiff"],
