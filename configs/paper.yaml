@@ -66,7 +66,7 @@ ops:
       seed: 0
       eval_episodes: 128
       eval_seed: 20250
-      critic: set                 # any team size (issue 17); `joint` is the paper's 4-robot layout
+      critic: set                 # any team size; `joint` is the paper's 4-robot layout
       team_sizes: [2, 3, 4, 6, 8, 12, 16]
       neighbours: 3
       set_hidden: 128
@@ -79,7 +79,7 @@ ops:
       scenarios: [paper, team8, team16]
       methods: [baseline, guided, guided_clearance]
       repeats: 10
-      guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16 (issue 17)
+      guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16
       guidance_window: 0.25
       max_gradient: 0.0
       guidance_space: clean
@@ -102,11 +102,11 @@ ops:
       flip_up_z: 0.5
       nthread: 0
       gif_stride: 2
-  executed_plans_tracking_error:   # asset check (issue 15's target)
+  executed_plans_tracking_error:   # asset check
     config:
       max_mean_error: 0.3
       methods: [baseline]
-  executed_plans_goal_reach:   # asset check (issue 15's target)
+  executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.95
       methods: [baseline]

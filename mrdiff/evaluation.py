@@ -6,14 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.maze import load_maze
 from mrdiff.metrics import interference
-from mrdiff.stats import paired_comparison
+from mrdiff.stats import paired_comparison, wilson_interval
 
 __all__ = [
     "joint_positions",
     "evaluate_plans",
     "summarise",
+    "success_rates",
     "paired_deltas",
     "sweep_summary",
     "choose_guidance_scale",
@@ -31,7 +33,10 @@ def joint_positions(plans: pd.DataFrame) -> dict[tuple, np.ndarray]:
 
 
 def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
-    """metric_table: one row per (scenario, method, repeat) with the interference metrics."""
+    """metric_table: one row per (scenario, method, repeat) with the interference metrics,
+    the collision measures of `joint_conflicts`, the largest step and step ratio over the
+    robots (the plan-quality check's bounds), and `paired` (the repeat is one of the paired
+    repeats the rates are summarised over)."""
     rows, mazes = [], {}
     firsts = plans[plans.t == 0].sort_values(["scenario", "method", "repeat", "agent"])
     by_key = {k: g for k, g in firsts.groupby(["scenario", "method", "repeat"], sort=False)}
@@ -40,23 +45,46 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
         maze_name = first.maze.iloc[0]
         maze = mazes.setdefault(maze_name, load_maze(maze_name))
         goals = first[["goal_x", "goal_y"]].to_numpy(float)
-        metrics = interference(positions, goals, maze)
+        steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+        ratio = steps.max(axis=1) / np.maximum(np.median(steps, axis=1), 1e-9)
         rows.append(
             {
                 "scenario": scenario,
                 "method": method,
                 "repeat": int(repeat),
-                **metrics,
+                "n_robots": len(positions),
+                "paired": bool(first.paired.iloc[0]) if "paired" in first else True,
+                **interference(positions, goals, maze),
+                **joint_conflicts(positions, maze),
+                "max_step_m": float(steps.max()),
+                "max_step_ratio": float(ratio.max()),
                 "plan_seconds": float(first.plan_seconds.iloc[0]),
             }
         )
     return pd.DataFrame(rows)
 
 
+def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
+    """Per (scenario, method): the share of collision-free joint plans over every plan
+    (`success`, in [0, 1]), its Wilson interval and the number of plans."""
+    rows = []
+    for (scenario, method), group in metrics.groupby(["scenario", "method"]):
+        hits, plans = int(group.collision_free.sum()), len(group)
+        low, high = wilson_interval(hits, plans, confidence=confidence)
+        row = {"scenario": scenario, "method": method, "success": hits / plans}
+        row["n_robots"] = int(group.n_robots.iloc[0])
+        rows.append(row | {"success_low": low, "success_high": high, "plans": plans})
+    return pd.DataFrame(rows)
+
+
 def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Mean and std per (scenario, method), with each rate's delta to that scenario's baseline
-    (points), its relative change (delta / baseline) and the paired measures of
-    `paired_deltas`."""
+    """Mean and std per (scenario, method) over the paired repeats, with each rate's delta to
+    that scenario's baseline (points), its relative change (delta / baseline), the paired
+    measures of `paired_deltas`, and the collision-free rate of `success_rates` over every
+    plan, with the largest step and step ratio of any plan."""
+    everything = metrics
+    if "paired" in metrics:
+        metrics = metrics[metrics.paired]
     columns = [
         "r_agent",
         "r_obs",
@@ -75,7 +103,12 @@ def summarise(metrics: pd.DataFrame) -> pd.DataFrame:
         summary[f"{column}_delta"] = summary[f"{column}_mean"] - reference
         # The relative change; NaN where the baseline's rate is 0.
         summary[f"{column}_relative"] = summary[f"{column}_delta"] / reference.where(reference > 0)
-    return summary.merge(paired_deltas(metrics), on=["scenario", "method"], how="left")
+    summary = summary.merge(paired_deltas(metrics), on=["scenario", "method"], how="left")
+    if "collision_free" not in everything:
+        return summary
+    worst = everything.groupby(["scenario", "method"])[["max_step_m", "max_step_ratio"]].max()
+    summary = summary.merge(success_rates(everything), on=["scenario", "method"], how="left")
+    return summary.merge(worst.reset_index(), on=["scenario", "method"], how="left")
 
 
 PAIRED = ("r_agent", "r_obs", "path_length_m")

@@ -1,4 +1,5 @@
-"""Guides for the diffusion sampler: the MAPPO value of the joint plan, and wall clearance.
+"""Guides for the diffusion sampler: the MAPPO value of the joint plan, wall clearance, and
+the analytic separation cost between robots.
 
 The sampler holds the plans of R repeats x N robots as one batch x_t [R * N, H, state] in
 the model's normalised units (row r * N + i is robot i of repeat r). A guide returns the
@@ -22,6 +23,7 @@ from typing import Literal, get_args
 
 import torch
 
+from mrdiff.coordination.separation import separation_cost
 from mrdiff.critic import AnyCritic, trajectory_value
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.maze import Maze
@@ -34,8 +36,8 @@ GuidanceSpace = Literal["noisy", "clean"]
 @dataclass(frozen=True)
 class GuidanceConfig:
     """How the reverse process is steered; chosen on the validation scenarios `ring`,
-    `convoy`, `convoy8` and `convoy16`, never on a test scenario (docs/decisions.md, issues
-    14 and 17)."""
+    `convoy`, `convoy8` and `convoy16`, never on a test scenario (docs/decisions.md, "The
+    guided drop" and "More robots: the set critic")."""
 
     scale: float = 0.005
     """lambda: weight of grad V in the guide term (chosen by `make sweep` on `ring`,
@@ -53,7 +55,7 @@ class GuidanceConfig:
     the mean as lambda Sigma_t grad V. "clean": V of the predicted clean plan tau_0(X_t),
     whose lambda grad V shifts tau_0 before the posterior mean: the critic sees plans like
     those it trained on, and the late steps, where Sigma_t is ~1e-4, still move the plan
-    (docs/decisions.md, issue 14)."""
+    (docs/decisions.md, "The guided drop")."""
     ascent_steps: int = 4
     """"clean" space only: the shift of tau_0 is this many gradient steps of lambda / steps
     each, every one taken where the last one ended, so the wall term sees the plan the value
@@ -62,9 +64,18 @@ class GuidanceConfig:
     """Weight of the wall-clearance term (0: value guidance only)."""
     clearance_margin: float = 0.5
     """States closer than this to a wall (m) are pushed away."""
+    separation_scale: float = 0.0
+    """Weight of the analytic separation cost between robots (`mrdiff.coordination.
+    separation`; 0: none). No critic: the ablation of the learned value."""
+    separation_margin: float = 0.7
+    """Pairs of states closer than this (m) are pushed apart (rho_agent is 0.508 m)."""
 
     def __post_init__(self) -> None:
-        labels = {"scale": "guidance scale lambda", "clearance_scale": "clearance_scale"}
+        labels = {
+            "scale": "guidance scale lambda",
+            "clearance_scale": "clearance_scale",
+            "separation_scale": "separation_scale",
+        }
         for name in labels:
             if getattr(self, name) < 0:
                 raise ValueError(f"{labels[name]} must be >= 0, got {getattr(self, name)}")
@@ -82,8 +93,14 @@ class GuidanceConfig:
                 f"one gradient scaled by Sigma_t), got space {self.space!r}; set ascent_steps "
                 "to 1 for the noisy space"
             )
-        if self.clearance_margin <= 0:
-            raise ValueError(f"clearance_margin must be positive, got {self.clearance_margin}")
+        for name in ("clearance_margin", "separation_margin"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+    @property
+    def idle(self) -> bool:
+        """No term has a weight: the guide adds nothing."""
+        return self.scale == 0 and self.clearance_scale == 0 and self.separation_scale == 0
 
 
 def clip_per_state(gradient: torch.Tensor, max_norm: float | None) -> torch.Tensor:
@@ -107,7 +124,10 @@ class JointGuide:
         target: torch.Tensor | None = None,
         offsets: torch.Tensor | None = None,
         maze: Maze | None = None,
+        fixed: torch.Tensor | None = None,
     ):
+        """fixed [R, K, H, 2]: plans (metres) of K robots per repeat that are already
+        decided; the separation term keeps the guided robots away from them too."""
         if config.scale > 0 and (critic is None or target is None or offsets is None):
             raise ValueError("value guidance (scale > 0) needs the critic, target and offsets")
         if config.clearance_scale > 0 and maze is None:
@@ -116,6 +136,7 @@ class JointGuide:
             critic.check_team(n_robots)
         self.model, self.config, self.n_robots = model, config, n_robots
         self.critic, self.maze = critic, maze
+        self.fixed = None if fixed is None else torch.as_tensor(fixed, dtype=torch.float32)
         self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)
         self.offsets = None if offsets is None else torch.as_tensor(offsets, dtype=torch.float32)
         self.guided_below = round(config.window * model.config.n_steps)
@@ -126,11 +147,15 @@ class JointGuide:
         return self.config.space
 
     def objective(self, x: torch.Tensor) -> torch.Tensor:
-        """lambda V(X) + clearance_scale C(X), summed over repeats, of x [R * N, H, state]."""
+        """lambda V(X) - clearance_scale W(X) - separation_scale C(X), summed over repeats,
+        of x [R * N, H, state]."""
         positions = self.model.states(x)[..., :2]
+        joint = positions.reshape(-1, self.n_robots, *positions.shape[1:])  # [R, N, H, 2]
         total = x.new_zeros(())
+        if self.config.separation_scale > 0:
+            cost = separation_cost(joint, self.config.separation_margin, self.fixed)
+            total = total - self.config.separation_scale * cost.sum()
         if self.config.scale > 0:
-            joint = positions.reshape(-1, self.n_robots, *positions.shape[1:])  # [R, N, H, 2]
             value = trajectory_value(self.critic, joint, self.target, self.offsets)
             total = total + self.config.scale * value.sum()
         if self.config.clearance_scale > 0:
@@ -143,8 +168,7 @@ class JointGuide:
 
     def __call__(self, x_t: torch.Tensor, t: int) -> torch.Tensor:
         """The guide term at step t of x_t, or of the predicted clean plan ("clean" space)."""
-        idle = self.config.scale == 0 and self.config.clearance_scale == 0
-        if idle or t >= self.guided_below:
+        if self.config.idle or t >= self.guided_below:
             return torch.zeros_like(x_t)
         if len(x_t) % self.n_robots:
             raise ValueError(f"batch {len(x_t)} is not a multiple of {self.n_robots} robots")

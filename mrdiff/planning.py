@@ -1,10 +1,18 @@
-"""Scenarios and decentralised (value-guided) planning of N robots with one diffusion model.
+"""Scenarios and decentralised planning of N robots with one single-robot diffusion model.
 
 Every robot samples from the same single-agent model with its own (start, goal); the R
-repeats x N robots go through the sampler as one batch, so the cost is linear in N. Methods:
+repeats x N robots go through the sampler as one batch, so the cost is linear in N. Methods
+(`METHOD_SPECS`):
   baseline          no guidance;
-  guided            Algorithm 1: mu_i + lambda Sigma_t grad_i V(X_t), re-inpainted each step;
-  guided_clearance  the value guide plus a wall-clearance term from the maze SDF.
+  guided            Algorithm 1, the MAPPO value guide (in the clean space);
+  guided_clearance  the value guide plus a wall-clearance term from the maze SDF;
+  collision_cost    an analytic separation cost between robots plus the wall term, guided
+                    as `guided` is: the ablation of the learned critic;
+  prioritized       robots sampled one after another, each guided away from the fixed plans
+                    of those before it (MMD's prioritized planning);
+  retimed           the baseline's paths, each robot delayed at its start, in priority order;
+  *_profiled        a method's paths re-timed with a speed profile along each path, in
+                    priority order (`mrdiff.coordination.retiming`).
 For each repeat every method starts from the same initial noise and draws the same noise at
 every step (a paired comparison).
 """
@@ -13,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, get_args
@@ -23,7 +32,9 @@ import pyarrow as pa
 import torch
 import yaml
 
-from mrdiff.critic import AnyCritic
+from mrdiff.coordination.prioritized import prioritized_sample, priority_order
+from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
+from mrdiff.critic import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
@@ -38,21 +49,35 @@ __all__ = [
     "METHODS",
     "scenario_from_dict",
     "PlanningConfig",
+    "MethodSpec",
+    "METHOD_SPECS",
     "plan_scenario",
     "PLAN_SCHEMA",
     "TEST_SCENARIOS",
 ]
 
-Method = Literal["baseline", "guided", "guided_clearance"]
+Method = Literal[
+    "baseline",
+    "guided",
+    "guided_clearance",
+    "collision_cost",
+    "prioritized",
+    "retimed",
+    "profiled",
+    "collision_cost_profiled",
+    "guided_profiled",
+]
 METHODS: tuple[str, ...] = get_args(Method)
 
 PLAN_SCHEMA = pa.schema(
     [("scenario", pa.string()), ("maze", pa.string()), ("method", pa.string())]
     + [("repeat", pa.int16()), ("agent", pa.int16()), ("t", pa.int16())]
     + [(c, pa.float32()) for c in ("x", "y", "vx", "vy", "goal_x", "goal_y", "plan_seconds")]
+    + [("paired", pa.bool_())]
 )
-"""guided_plans (DESIGN section 3) plus the robot's goal and the method's planning time
-per repeat (its batch's wall time / repeats), which metric_table reads."""
+"""guided_plans (DESIGN section 3) plus the robot's goal, the method's planning time per
+repeat (its batch's wall time / repeats), which metric_table reads, and whether the repeat
+is one of the paired repeats (the first `repeats`) the rates are summarised over."""
 
 
 TEST_SCENARIOS = ("paper", "team8", "team16")
@@ -142,18 +167,65 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 
 @dataclass(frozen=True)
+class MethodSpec:
+    """How a method plans: its sampler, the terms of its guide, and its re-timing."""
+
+    sampler: Literal["joint", "prioritized"] = "joint"
+    """"joint": every robot in one batch; "prioritized": one robot after another."""
+    value: bool = False
+    """The MAPPO value term (weight guidance.scale)."""
+    clearance: bool = False
+    """The wall-clearance term (weight clearance_scale)."""
+    separation: bool = False
+    """The analytic separation term (weight separation_scale)."""
+    retiming: RetimingKind | None = None
+    """Re-time the sampled plans along their paths (`mrdiff.coordination.retiming`)."""
+
+
+METHOD_SPECS: dict[str, MethodSpec] = {
+    "baseline": MethodSpec(),
+    "guided": MethodSpec(value=True),
+    "guided_clearance": MethodSpec(value=True, clearance=True),
+    "collision_cost": MethodSpec(clearance=True, separation=True),
+    "prioritized": MethodSpec(sampler="prioritized", clearance=True, separation=True),
+    "retimed": MethodSpec(retiming="delay"),
+    "profiled": MethodSpec(retiming="profile"),
+    "collision_cost_profiled": MethodSpec(clearance=True, separation=True, retiming="profile"),
+    "guided_profiled": MethodSpec(value=True, clearance=True, retiming="profile"),
+}
+assert set(METHOD_SPECS) == set(METHODS)
+
+
+@dataclass(frozen=True)
 class PlanningConfig:
     """The guided_plans stage; defaults are the paper profile."""
 
     methods: tuple[Method, ...] = METHODS
     repeats: int = 10
-    """Independent joint plans per method (the paper's 10)."""
+    """Paired joint plans per method (the paper's 10) that the interference rates and their
+    paired intervals are taken over: the first `repeats` of the plans."""
+    success_repeats: int = 50
+    """Joint plans, from independent noise, that each of `success_methods` plans and its
+    collision-free rate is taken over (>= repeats; ten give a rate in steps of 10 %)."""
+    success_methods: tuple[Method, ...] = ("collision_cost", "retimed", "collision_cost_profiled")
+    """Methods planned success_repeats times; the others plan `repeats` joint plans (the
+    MAPPO-guided samplers cost 3-4x the baseline's at 16 robots, docs/decisions.md)."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
-    """Settings of `guided` and `guided_clearance`; its clearance_scale must stay 0 (the
-    wall term's weight is `clearance_scale` below, applied to `guided_clearance` only)."""
+    """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
+    terms' weights are `clearance_scale` and `separation_scale` below, applied to the
+    methods that use them)."""
     clearance_scale: float = 0.001
-    """Weight of the clearance term in `guided_clearance` (which uses guidance otherwise);
-    in the clean space a weight of 0.3 already makes plans zig-zag (docs/decisions.md)."""
+    """Weight of the clearance term in the methods that have one; in the clean space a
+    weight of 0.3 already makes plans zig-zag (docs/decisions.md)."""
+    separation_scale: float = 0.001
+    """Weight of the separation cost in the methods that have one (chosen on `convoy16`:
+    0.003 pushes robots into walls, docs/decisions.md)."""
+    separation_clearance_scale: float = 0.003
+    """Weight of the wall term in the methods with the separation cost: pushed apart, robots
+    reach walls the value guide leaves alone, and at clearance_scale's weight 2 % of them
+    entered one on `convoy16` (docs/decisions.md)."""
+    retiming: RetimingConfig = field(default_factory=RetimingConfig)
+    """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
     seed: int = 0
     torch_threads: int = 2
 
@@ -163,20 +235,49 @@ class PlanningConfig:
             raise ValueError(f"methods must be a non-empty subset of {METHODS}, got {self.methods}")
         if self.repeats < 1:
             raise ValueError(f"repeats must be >= 1, got {self.repeats}")
-        if self.clearance_scale < 0:
-            raise ValueError(f"clearance_scale must be >= 0, got {self.clearance_scale}")
-        if self.guidance.clearance_scale != 0:
+        outside = [m for m in self.success_methods if m not in METHODS]
+        if outside:
+            raise ValueError(f"success_methods must be of {METHODS}, got {outside}")
+        if self.success_repeats < self.repeats:
             raise ValueError(
-                f"guidance.clearance_scale = {self.guidance.clearance_scale} would be ignored: "
-                "set PlanningConfig.clearance_scale, the weight of the wall term in "
-                "guided_clearance (guided never uses one)"
+                f"success_repeats must be >= repeats ({self.repeats}): the paired repeats are "
+                f"the first of the success repeats; got {self.success_repeats}"
+            )
+        for name in ("clearance_scale", "separation_scale", "separation_clearance_scale"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            if hasattr(self.guidance, name) and getattr(self.guidance, name) != 0:
+                raise ValueError(
+                    f"guidance.{name} = {getattr(self.guidance, name)} would be ignored: set "
+                    f"PlanningConfig.{name}, the weight of that term in the methods that use it"
+                )
+        needs = [m for m in self.methods if METHOD_SPECS[m].separation]
+        if needs and self.separation_scale == 0:
+            raise ValueError(
+                f"methods {needs} use the separation cost, but separation_scale is 0: set it "
+                "positive or leave those methods out"
             )
 
+    def plans_of(self, method: str) -> int:
+        """How many joint plans the method plans."""
+        return self.success_repeats if method in self.success_methods else self.repeats
+
     def guide_config(self, method: str) -> GuidanceConfig | None:
-        if method == "baseline":
-            return None
-        clearance = self.clearance_scale if method == "guided_clearance" else 0.0
-        return dataclasses.replace(self.guidance, clearance_scale=clearance)
+        """The method's guide, None when it has none."""
+        spec = METHOD_SPECS[method]
+        config = dataclasses.replace(
+            self.guidance,
+            scale=self.guidance.scale if spec.value else 0.0,
+            clearance_scale=(
+                0.0
+                if not spec.clearance
+                else self.separation_clearance_scale
+                if spec.separation
+                else self.clearance_scale
+            ),
+            separation_scale=self.separation_scale if spec.separation else 0.0,
+        )
+        return None if config.idle else config
 
 
 def plan_scenario(
@@ -185,51 +286,123 @@ def plan_scenario(
     scenario: Scenario,
     config: PlanningConfig,
     maze: Maze | None = None,
+    progress: Callable[[str, float], None] | None = None,
 ) -> pd.DataFrame:
-    """Plans of every method for one scenario, as a PLAN_SCHEMA table."""
+    """Plans of every method for one scenario, as a PLAN_SCHEMA table; progress(method,
+    seconds per plan) after each method.
+
+    Repeat r of every method starts from the same initial noise and draws the same noise at
+    every step, however many repeats a method plans. Methods that differ only in their
+    re-timing share one sample (their plan seconds include it)."""
     maze = maze or load_maze(scenario.maze)
     scenario.validate(maze)
-    n, repeats = scenario.n_robots, config.repeats
-    starts = torch.as_tensor(np.tile(scenario.starts(), (repeats, 1)), dtype=torch.float32)
-    goals = torch.as_tensor(np.tile(scenario.goals(), (repeats, 1)), dtype=torch.float32)
-    noise = torch.randn(
-        (repeats * n, model.length, model.state_dim),
-        generator=torch.Generator().manual_seed(config.seed),
-    )
+    n = scenario.n_robots
+    counts = {m: config.plans_of(m) for m in config.methods}
+    # Row by row, the initial noise and then each step's: a row's noise is the same however
+    # many rows are drawn.
+    shape = (max(counts.values()) * n, 1 + model.config.n_steps, model.length, model.state_dim)
+    drawn = torch.randn(shape, generator=torch.Generator().manual_seed(config.seed))
+    noise, step_noise = drawn[:, 0], drawn[:, 1:].transpose(0, 1)
+    # A sampler and guide shared by several methods runs once, for the most plans any needs.
+    needed: dict[tuple, int] = {}
+    for method in config.methods:
+        key = _sample_key(method, config)
+        needed[key] = max(needed.get(key, 0), counts[method])
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
-    frames = []
+    frames, samples = [], {}
     try:
         for method in config.methods:
-            guide_config, guide = config.guide_config(method), None
-            if guide_config is not None:
-                guide = JointGuide(
+            spec, key, repeats = METHOD_SPECS[method], _sample_key(method, config), counts[method]
+            if key not in samples:
+                size = needed[key] * n
+                begin = time.perf_counter()
+                plans = _sample(
                     model,
-                    guide_config,
-                    n_robots=n,
-                    critic=critic,
-                    target=torch.tensor(scenario.goal),
-                    offsets=torch.tensor(scenario.offsets),
-                    maze=maze,
+                    critic,
+                    scenario,
+                    maze,
+                    method,
+                    config,
+                    noise[:size],
+                    step_noise[:, :size],
                 )
-            begin = time.perf_counter()
-            plans = model.sample(starts, goals, initial_noise=noise, seed=config.seed, guide=guide)
-            seconds = (time.perf_counter() - begin) / repeats
-            if not torch.isfinite(plans).all():
-                raise ValueError(
-                    f"scenario {scenario.name!r}, method {method!r}: the guided sampler diverged "
-                    f"(non-finite plans) with {guide_config}; lower guidance_scale or "
-                    "clearance_scale, or bound the guide term with max_gradient"
-                )
-            frames.append(_plan_frame(scenario, method, plans.numpy(), goals.numpy(), seconds))
+                if not torch.isfinite(plans).all():
+                    raise ValueError(
+                        f"scenario {scenario.name!r}, method {method!r}: the guided sampler "
+                        f"diverged (non-finite plans) with {config.guide_config(method)}; "
+                        "lower its weights, or bound the guide term with max_gradient"
+                    )
+                samples[key] = plans.numpy(), (time.perf_counter() - begin) / needed[key]
+            plans, seconds = samples[key]
+            plans = plans[: repeats * n]
+            if spec.retiming is not None:
+                begin = time.perf_counter()
+                plans = _retimed(plans, n, dataclasses.replace(config.retiming, kind=spec.retiming))
+                seconds += (time.perf_counter() - begin) / repeats
+            goals = np.tile(scenario.goals(), (repeats, 1))
+            frames.append(_plan_frame(scenario, method, plans, goals, seconds, config))
+            if progress is not None:
+                progress(method, seconds)
     finally:
         torch.set_num_threads(threads)
     return pd.concat(frames, ignore_index=True)
 
 
-def _plan_frame(scenario: Scenario, method: str, plans, goals, seconds: float) -> pd.DataFrame:
+def _sample_key(method: str, config: PlanningConfig) -> tuple:
+    return METHOD_SPECS[method].sampler, config.guide_config(method)
+
+
+def _sample(model, critic, scenario, maze, method, config, noise, step_noise) -> torch.Tensor:
+    """Plans [R * N, H, state] of the method's sampler and guide, from the given noise."""
+    spec, guide_config = METHOD_SPECS[method], config.guide_config(method)
+    repeats = len(noise) // scenario.n_robots
+    starts = torch.as_tensor(np.tile(scenario.starts(), (repeats, 1)), dtype=torch.float32)
+    goals = torch.as_tensor(np.tile(scenario.goals(), (repeats, 1)), dtype=torch.float32)
+    if spec.sampler == "prioritized":
+        return prioritized_sample(
+            model,
+            starts,
+            goals,
+            n_robots=scenario.n_robots,
+            order=priority_order(scenario.starts(), np.asarray(scenario.goal)),
+            guidance=guide_config,
+            maze=maze,
+            initial_noise=noise,
+            step_noise=step_noise,
+        )
+    guide = None
+    if guide_config is not None:
+        guide = JointGuide(
+            model,
+            guide_config,
+            n_robots=scenario.n_robots,
+            critic=critic if guide_config.scale > 0 else None,
+            target=torch.tensor(scenario.goal),
+            offsets=torch.tensor(scenario.offsets),
+            maze=maze,
+        )
+    return model.sample(starts, goals, initial_noise=noise, step_noise=step_noise, guide=guide)
+
+
+def _retimed(plans: np.ndarray, n: int, config: RetimingConfig) -> np.ndarray:
+    """plans [R * N, H, state] with each repeat's joint plan re-timed along its paths; any
+    velocity columns follow the new positions."""
+    out = plans.copy()
+    for start in range(0, len(plans), n):
+        out[start : start + n, :, :2], _ = retime(plans[start : start + n, :, :2], config)
+    if out.shape[-1] >= 4:
+        out[..., 2:4] = np.gradient(out[..., :2], axis=1) / CONTROL_PERIOD
+        out[:, 0, 2:4] = 0.0
+    return out
+
+
+def _plan_frame(
+    scenario: Scenario, method: str, plans, goals, seconds: float, config: PlanningConfig
+) -> pd.DataFrame:
     batch, horizon, _ = plans.shape
     n = scenario.n_robots
+    repeat = np.repeat(np.arange(batch) // n, horizon).astype(np.int16)
     flat = plans.reshape(batch * horizon, -1)
     velocity = flat[:, 2:4] if flat.shape[1] >= 4 else np.zeros((len(flat), 2))
     frame = pd.DataFrame(
@@ -237,7 +410,7 @@ def _plan_frame(scenario: Scenario, method: str, plans, goals, seconds: float) -
             "scenario": scenario.name,
             "maze": scenario.maze,
             "method": method,
-            "repeat": np.repeat(np.arange(batch) // n, horizon).astype(np.int16),
+            "repeat": repeat,
             "agent": np.repeat(np.arange(batch) % n, horizon).astype(np.int16),
             "t": np.tile(np.arange(horizon), batch).astype(np.int16),
             "x": flat[:, 0],
@@ -247,6 +420,7 @@ def _plan_frame(scenario: Scenario, method: str, plans, goals, seconds: float) -
             "goal_x": np.repeat(goals[:, 0], horizon),
             "goal_y": np.repeat(goals[:, 1], horizon),
             "plan_seconds": seconds,
+            "paired": repeat < config.repeats,
         }
     )
     return pa.Table.from_pandas(frame, schema=PLAN_SCHEMA, preserve_index=False).to_pandas()

@@ -313,6 +313,25 @@ def plot_rates(summary, *, title: str) -> Figure:
     return fig
 
 
+def plot_success_by_team(summary, *, title: str) -> Figure:
+    """Share of collision-free joint plans (%) against the team size, one line per method,
+    with its Wilson interval as error bars, from `summarise`'s rows (n_robots, success,
+    success_low, success_high)."""
+    fig, ax = _figure((6.5, 4.2))
+    for i, (method, rows) in enumerate(summary.sort_values("n_robots").groupby("method")):
+        rate = 100 * rows.success.to_numpy()
+        spread = [rate - 100 * rows.success_low.to_numpy(), 100 * rows.success_high - rate]
+        ax.errorbar(
+            rows.n_robots, rate, yerr=spread, fmt="o-", capsize=4, label=method, color=f"C{i}"
+        )
+    ax.set(xlabel="robots N", ylabel="collision-free joint plans (%)", ylim=(-3, 103), title=title)
+    ax.set_xticks(sorted(summary.n_robots.unique()))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
     """R_agent and R_obs (mean +- std) against lambda, one line per scenario, from
     `sweep_summary`; the chosen lambda marked."""

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import itertools
 import math
+from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["bootstrap_interval", "signed_rank_p", "paired_comparison"]
+__all__ = ["bootstrap_interval", "signed_rank_p", "paired_comparison", "wilson_interval"]
 
 EXACT_LIMIT = 20
 """Largest number of non-zero differences whose 2^n sign assignments are enumerated."""
@@ -98,3 +99,19 @@ def paired_comparison(
         "outside_noise": float(high < 0 or low > 0),
         "pairs": float(len(d)),
     }
+
+
+def wilson_interval(
+    successes: int, trials: int, *, confidence: float = 0.95
+) -> tuple[float, float]:
+    """Wilson score interval of a success rate k / n (in [0, 1]); unlike the normal
+    interval it stays inside [0, 1] and is not empty at k = 0 or k = n."""
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes}/{trials}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    rate, z2 = successes / trials, z * z / trials
+    centre = (rate + z2 / 2) / (1 + z2)
+    half = z / (1 + z2) * math.sqrt(rate * (1 - rate) / trials + z2 / (4 * trials))
+    return max(0.0, centre - half), min(1.0, centre + half)

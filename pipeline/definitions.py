@@ -9,12 +9,18 @@ import dagster as dg
 from pipeline.assets.coordination import mappo_critic, mappo_formation_error
 from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
 from pipeline.assets.execution import (
+    executed_car_contact,
     executed_goal_reach,
     executed_plans,
     executed_tracking_error,
     execution_table,
 )
-from pipeline.assets.planning import guidance_reduces_interference, guided_plans, metric_table
+from pipeline.assets.planning import (
+    collision_free_plans,
+    guidance_reduces_interference,
+    guided_plans,
+    metric_table,
+)
 from pipeline.assets.single_agent import (
     policy_held_out_success,
     single_agent_policy,
@@ -41,8 +47,10 @@ defs = dg.Definitions(
         diffusion_plan_quality,
         mappo_formation_error,
         guidance_reduces_interference,
+        collision_free_plans,
         executed_tracking_error,
         executed_goal_reach,
+        executed_car_contact,
     ],
     resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
     # Every stage already uses both cores of the target machine (simulator thread pool,

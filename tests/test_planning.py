@@ -185,6 +185,12 @@ def test_guidance_config_errors_name_the_field():
     # The wall weight has one home: a guide config's own would be silently overridden.
     with pytest.raises(ValueError, match="guidance.clearance_scale = 2.0 would be ignored"):
         PlanningConfig(guidance=GuidanceConfig(clearance_scale=2.0))
+    with pytest.raises(ValueError, match="guidance.separation_scale = 0.1 would be ignored"):
+        PlanningConfig(guidance=GuidanceConfig(separation_scale=0.1))
+    with pytest.raises(ValueError, match="success_repeats must be >= repeats"):
+        PlanningConfig(repeats=10, success_repeats=5)
+    with pytest.raises(ValueError, match=r"\['collision_cost'\] use the separation cost, but"):
+        PlanningConfig(methods=("baseline", "collision_cost"), separation_scale=0.0)
 
 
 def test_scenario_validation_names_the_robot_and_the_point():
@@ -206,13 +212,19 @@ def test_baseline_and_guided_share_their_noise():
     model, scenario = _model(), load_scenario("paper")
     critic = _formation_x_critic()
     unguided = PlanningConfig(
-        methods=("baseline", "guided"), repeats=2, guidance=GuidanceConfig(scale=0.0)
+        methods=("baseline", "guided"),
+        repeats=2,
+        success_repeats=2,
+        guidance=GuidanceConfig(scale=0.0),
     )
     plans = plan_scenario(model, critic, scenario, unguided)
     base, guided = (plans[plans.method == m][["x", "y"]].to_numpy() for m in ("baseline", "guided"))
     np.testing.assert_array_equal(base, guided)  # lambda = 0: the very same samples
     steered = PlanningConfig(
-        methods=("baseline", "guided"), repeats=2, guidance=GuidanceConfig(scale=50.0)
+        methods=("baseline", "guided"),
+        repeats=2,
+        success_repeats=2,
+        guidance=GuidanceConfig(scale=50.0),
     )
     plans = plan_scenario(model, critic, scenario, steered)
     base2, guided2 = (
@@ -232,7 +244,12 @@ def test_custom_maze_and_scenario_files_run_through_planning(tmp_path):
     )
     scenario = load_scenario(tmp_path / "pass.yaml")
     model, critic = _model(), _formation_x_critic(2)
-    config = PlanningConfig(repeats=3, clearance_scale=1.0)
+    config = PlanningConfig(
+        methods=("baseline", "guided", "guided_clearance"),
+        repeats=3,
+        success_repeats=3,
+        clearance_scale=1.0,
+    )
     plans = plan_scenario(model, critic, scenario, config)
     assert set(PLAN_SCHEMA.names) <= set(plans.columns)
     assert len(plans) == 3 * 3 * 2 * HORIZON  # methods x repeats x robots x H
@@ -258,7 +275,10 @@ def test_custom_maze_and_scenario_files_run_through_planning(tmp_path):
 def test_metric_rows_match_the_per_plan_function():
     model = _model()
     plans = plan_scenario(
-        model, None, load_scenario("ring"), PlanningConfig(methods=("baseline",), repeats=2)
+        model,
+        None,
+        load_scenario("ring"),
+        PlanningConfig(methods=("baseline",), repeats=2, success_repeats=2),
     )
     metrics = evaluate_plans(plans)
     one = plans[(plans.repeat == 1)].sort_values(["agent", "t"])
@@ -275,6 +295,7 @@ def test_a_diverging_guide_is_an_error_not_a_zero_rate():
     wild = PlanningConfig(
         methods=("guided_clearance",),
         repeats=1,
+        success_repeats=1,
         guidance=GuidanceConfig(scale=0.0),
         clearance_scale=1e30,
     )

@@ -66,7 +66,8 @@ class DiffusionConfig:
     knots: int = 32
     """0: the network generates all H states. K > 0: it generates K control points of a
     clamped cubic B-spline evaluated at the H states (positions only: columns must be
-    x, y; K must divide by 2^(levels - 1)); docs/decisions.md, issue 13."""
+    x, y; K must divide by 2^(levels - 1)); docs/decisions.md, "The paper's experiment as
+    the paper ran it"."""
     end_weight: float = 10.0
     """Loss weight of the generated rows next to the inpainted start and goal, where a
     network's error shows as a jump (1: every row alike)."""
@@ -77,7 +78,7 @@ class DiffusionConfig:
     """With knots and "sample": the network predicts the clean plan's offset from the
     constant-speed straight line from start to goal instead of the plan itself. Short plans
     then keep an even speed (no jumps), but plans cut more corners (+2-3 points of wall
-    contact), so it is off; docs/decisions.md, issue 13."""
+    contact), so it is off; docs/decisions.md, "The paper's experiment as the paper ran it"."""
     smoothing: float = 300.0
     """Tau of an acceleration prior on every clean plan the network predicts. Each
     reverse step replaces the prediction p by argmin_q ||q - p||^2 + tau ||accelerations||^2
@@ -86,16 +87,16 @@ class DiffusionConfig:
     beside the goal. The first term runs over the rows the network denoises (32 control points
     with knots, else the 176 states), so a tau is not the same strength in both. Sampling
     only: the training is the same. 0: off. 300 was chosen with knots = 32 on held-out pairs
-    other than the check's (docs/decisions.md, issue 13)."""
+    other than the check's (docs/decisions.md, "The paper's experiment as the paper ran it")."""
     dim: int = 32
     """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
-    over 176 states; docs/decisions.md, issue 13)."""
+    over 176 states; docs/decisions.md, "The paper's experiment as the paper ran it")."""
     dim_mults: tuple[int, ...] = (1, 2, 4)
     """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
     kernel: int = 5
     epochs: int = 100
     """Passes over the data set (the paper's 40; 100 fit the budget over control points,
-    docs/decisions.md, issue 13)."""
+    docs/decisions.md, "The paper's experiment as the paper ran it")."""
     batch_size: int = 32
     learning_rate: float = 1e-3
     ema_decay: float = 0.99
@@ -278,12 +279,15 @@ class TrajectoryDiffusion:
         guide: Guide | None = None,
         method: Literal["ddpm", "ddim"] = "ddpm",
         ddim_steps: int = 32,
+        step_noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Trajectories [B, H, state] (physical units) from start/goal positions [B, 2].
 
         initial_noise [B, H, state] fixes tau_T (e.g. the same for every method of a
-        paired comparison); otherwise it is drawn from `seed`. A guide adds
-        Sigma_t * guide(tau_t, t) to each DDPM mean.
+        paired comparison); otherwise it is drawn from `seed`. step_noise [T, B, H, state]
+        fixes the DDPM noise of each step, from t = T-1 down (a row's noise then does not
+        depend on how many rows share the batch); otherwise it is drawn from `seed`. A
+        guide adds Sigma_t * guide(tau_t, t) to each DDPM mean.
         """
         starts, goals = torch.as_tensor(starts).float(), torch.as_tensor(goals).float()
         generator = torch.Generator().manual_seed(seed if seed is not None else 0)
@@ -295,14 +299,22 @@ class TrajectoryDiffusion:
         cond = self.condition(starts, goals)
         x = self.inpaint(initial_noise, cond)
         self.model.eval()
+        if step_noise is not None and tuple(step_noise.shape) != (self.config.n_steps, *shape):
+            raise ValueError(
+                f"step_noise must be {(self.config.n_steps, *shape)}, got {tuple(step_noise.shape)}"
+            )
         if method == "ddpm":
-            x = self._ddpm(x, cond, generator, guide)
+            x = self._ddpm(x, cond, generator, guide, step_noise)
         elif method == "ddim":
             x = self._ddim(x, cond, ddim_steps)
         else:
             raise ValueError(f"unknown method {method!r}; accepted: 'ddpm', 'ddim'")
+        return self.finish(x, starts, goals)
+
+    def finish(self, x: torch.Tensor, starts: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """Physical states [B, H, state] of a finished normalised sample x, with the
+        inpainted values exact in physical units, not only up to float rounding."""
         out = self.states(x)
-        # Inpainted values are exact in physical units, not only up to float rounding.
         out[:, 0, :2], out[:, -1, :2] = starts, goals
         out[:, 0, self._velocity] = 0.0
         return out
@@ -327,10 +339,10 @@ class TrajectoryDiffusion:
         x0[..., :2] = self.smoother @ x0[..., :2]
         return self.schedule.noise_from_x0(x, t, x0)
 
-    def _ddpm(self, x, cond, generator, guide: Guide | None):
-        for t in reversed(range(self.config.n_steps)):
-            noise = torch.randn(x.shape, generator=generator)
-            x = self.reverse_step(x, t, cond, noise, guide)
+    def _ddpm(self, x, cond, generator, guide: Guide | None, step_noise=None):
+        for i, t in enumerate(reversed(range(self.config.n_steps))):
+            noise = torch.randn(x.shape, generator=generator) if step_noise is None else None
+            x = self.reverse_step(x, t, cond, step_noise[i] if noise is None else noise, guide)
         return x
 
     @torch.no_grad()

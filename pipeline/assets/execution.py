@@ -1,5 +1,5 @@
 """Executing the plans: every robot's plan driven by its car in MuJoCo, and the execution
-metrics beside the planning ones (issue 15)."""
+metrics beside the planning ones."""
 
 import tempfile
 import time
@@ -287,6 +287,34 @@ def executed_goal_reach(config: GoalReachCheckConfig, executed_plans) -> dg.Asse
         metadata={
             "goal_share": {m: float(s) for m, s in shares.items()},
             "min_share": config.min_share,
+            "methods": config.methods,
+        },
+    )
+
+
+class CarContactCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "executed_plans_car_contact"
+
+    max_share: float = Field(
+        0.01,
+        ge=0,
+        le=1,
+        description="Largest share of a checked method's robot-timesteps with car-car contact.",
+    )
+    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+
+
+@dg.asset_check(asset=executed_plans, name="car_contact")
+def executed_car_contact(config: CarContactCheckConfig, executed_plans) -> dg.AssetCheckResult:
+    """The checked methods' cars touch another car in at most max_share of their
+    robot-timesteps (MuJoCo's contact list)."""
+    shares = executed_plans.groupby("method").car_contact.mean().to_dict()
+    checked = {m: float(s) for m, s in shares.items() if m in config.methods}
+    return dg.AssetCheckResult(
+        passed=bool(checked) and all(s <= config.max_share for s in checked.values()),
+        metadata={
+            "car_contact_share": {m: float(s) for m, s in shares.items()},
+            "max_share": config.max_share,
             "methods": config.methods,
         },
     )

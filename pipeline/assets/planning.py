@@ -9,9 +9,10 @@ import pandas as pd
 import pydantic
 from pydantic import Field
 
+from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.evaluation import evaluate_plans, joint_positions, summarise
+from mrdiff.evaluation import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.metrics import RHO_AGENT
@@ -23,7 +24,12 @@ from mrdiff.planning import (
     load_scenario,
     plan_scenario,
 )
-from mrdiff.plots import plot_joint_plans, plot_nearest_neighbour, plot_rates
+from mrdiff.plots import (
+    plot_joint_plans,
+    plot_nearest_neighbour,
+    plot_rates,
+    plot_success_by_team,
+)
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
 from pipeline.defaults import library_field
@@ -44,6 +50,15 @@ def known_space(space: str) -> str:
     return space
 
 
+def known_methods(methods: list[str]) -> list[str]:
+    """The methods, or a ValueError naming the unknown ones and the accepted ones (a list of
+    Literal is not a Dagster config type, so the check is a validator)."""
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
+    return methods
+
+
 class GuidedPlansConfig(EdgeConfig):
     """guided_plans: baseline and value-guided plans; guidance chosen on the `ring` scenario."""
 
@@ -60,6 +75,7 @@ class GuidedPlansConfig(EdgeConfig):
         PlanningConfig, "methods", min_length=1, description=f"Planners to run, of {METHODS}."
     )
     repeats: int = library_field(PlanningConfig, "repeats", ge=1)
+    success_repeats: int = library_field(PlanningConfig, "success_repeats", ge=1)
     guidance_scale: float = library_field(PlanningConfig, "guidance.scale", ge=0)
     guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
     max_gradient: float = library_field(
@@ -73,6 +89,12 @@ class GuidedPlansConfig(EdgeConfig):
     ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
     clearance_scale: float = library_field(PlanningConfig, "clearance_scale", ge=0)
     clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
+    separation_scale: float = library_field(PlanningConfig, "separation_scale", ge=0)
+    separation_margin: float = library_field(PlanningConfig, "guidance.separation_margin", gt=0)
+    retiming_margin: float = library_field(PlanningConfig, "retiming.margin", ge=0)
+    retiming_max_step: float = library_field(PlanningConfig, "retiming.max_step", gt=0)
+    retiming_max_speedup: float = library_field(PlanningConfig, "retiming.max_speedup", gt=0)
+    retiming_restarts: int = library_field(PlanningConfig, "retiming.restarts", ge=0)
     seed: int = library_field(
         PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
     )
@@ -80,21 +102,27 @@ class GuidedPlansConfig(EdgeConfig):
     @pydantic.field_validator("methods")
     @classmethod
     def _known_methods(cls, methods: list[str]) -> list[str]:
-        # A list of Literal is not a Dagster config type; the check is here instead.
-        unknown = [m for m in methods if m not in METHODS]
-        if unknown:
-            raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
-        return methods
+        return known_methods(methods)
 
     @pydantic.field_validator("guidance_space")
     @classmethod
     def _known_space(cls, space: str) -> str:
         return known_space(space)
 
+    @pydantic.model_validator(mode="after")
+    def _enough_success_repeats(self):
+        if self.success_repeats < self.repeats:
+            raise ValueError(
+                f"success_repeats ({self.success_repeats}) must be >= repeats "
+                f"({self.repeats}): the paired repeats are the first of the success repeats"
+            )
+        return self
+
     def to_library(self) -> PlanningConfig:
         return PlanningConfig(
             methods=tuple(self.methods),
             repeats=self.repeats,
+            success_repeats=self.success_repeats,
             guidance=GuidanceConfig(
                 scale=self.guidance_scale,
                 window=self.guidance_window,
@@ -102,14 +130,22 @@ class GuidedPlansConfig(EdgeConfig):
                 space=self.guidance_space,
                 ascent_steps=self.ascent_steps,
                 clearance_margin=self.clearance_margin,
+                separation_margin=self.separation_margin,
             ),
             clearance_scale=self.clearance_scale,
+            separation_scale=self.separation_scale,
+            retiming=RetimingConfig(
+                margin=self.retiming_margin,
+                max_step=self.retiming_max_step,
+                max_speedup=self.retiming_max_speedup,
+                restarts=self.retiming_restarts,
+            ),
             seed=self.seed,
         )
 
 
 @dg.asset(
-    code_version="3",  # 3: the guidance space (issue 14)
+    code_version="3",  # 4: the coordination methods and success repeats
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -131,15 +167,15 @@ def guided_plans(
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
         critic = critic_fitting(load_upstream(context, "mappo_critic"), scenarios, "guided_plans")
-        tables = []
-        # One method at a time, for progress between them; every method starts from the
-        # seed's noise either way, so the plans are the same as in one call.
+        tables, done = [], []
+
+        def progress(method: str, seconds: float) -> None:
+            done.append(method)
+            log(len(done), {"plans_done": len(done), "plan_seconds": seconds})
+
         for scenario in scenarios:
-            for method in library_config.methods:
-                one = dataclasses.replace(library_config, methods=(method,))
-                tables.append(plan_scenario(model, critic, scenario, one, mazes[scenario.name]))
-                seconds = float(tables[-1].plan_seconds.iloc[0])
-                log(len(tables), {"plans_done": len(tables), "plan_seconds": seconds})
+            maze = mazes[scenario.name]
+            tables.append(plan_scenario(model, critic, scenario, library_config, maze, progress))
         plans = pd.concat(tables, ignore_index=True)
         seconds = plans.groupby("method").plan_seconds.mean().to_dict()
         log(0, {f"plan_seconds_{m}": s for m, s in seconds.items()})
@@ -218,24 +254,30 @@ def summary_markdown(summary) -> str:
     """The mean +- std per scenario and method, with the delta to the scenario's baseline,
     its 95 % paired bootstrap interval and signed-rank p-value."""
     lines = [
-        "| scenario | method | R_agent % | delta | 95 % CI, p | relative | R_obs % | delta "
-        "| 95 % CI, p | goal error m | min separation m | path m | plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | method | collision-free % [95 % Wilson] | R_agent % | delta | 95 % CI, p "
+        "| relative | R_obs % | delta | 95 % CI, p | goal error m | min separation m | path m "
+        "| largest step m, ratio | plan s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
+        success = (
+            f"{100 * row.success:.0f} [{100 * row.success_low:.0f}, "
+            f"{100 * row.success_high:.0f}] of {row.plans}"
+        )
         lines.append(
-            f"| {row.scenario} | {row.method} | {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
+            f"| {row.scenario} | {row.method} | {success} "
+            f"| {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
             f"| {row.r_agent_delta:+.1f} | {_paired(row, 'r_agent')} | {row.r_agent_relative:+.0%} "
             f"| {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
             f"| {row.r_obs_delta:+.1f} | {_paired(row, 'r_obs')} | {row.goal_error_m_mean:.1e} "
             f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
-            f"| {row.plan_seconds_mean:.1f} |"
+            f"| {row.max_step_m:.2f}, {row.max_step_ratio:.1f} | {row.plan_seconds_mean:.1f} |"
         )
     return "\n".join(lines)
 
 
 @dg.asset(
-    code_version="2",  # 2: paired bootstrap intervals and signed-rank p-values (issue 14)
+    code_version="2",  # 3: collision-free measures and success rates
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -258,6 +300,8 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
                 if row.method != "baseline":  # the paired measures of the delta
                     for stat in ("delta_std", "ci_low", "ci_high", "p"):
                         flat[f"{prefix}_{stat}"] = getattr(row, f"{name}_{stat}")
+            for name in ("success", "success_low", "success_high"):
+                flat[f"{row.scenario}.{row.method}.{name}"] = getattr(row, name)
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"rates_{name}": plot_rates(
@@ -265,6 +309,9 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
             )
             for name in summary.scenario.unique()
         }
+        figures["success_by_team"] = plot_success_by_team(
+            summary, title="collision-free joint plans against the team size (95 % Wilson)"
+        )
         return StageResult(
             value=metrics,
             metadata=flat,
@@ -338,3 +385,55 @@ def guidance_verdict(summary: pd.DataFrame, config: InterferenceCheckConfig) -> 
         "outside_noise": config.outside_noise,
     }
     return bool(deltas) and large and clear, metadata
+
+
+class CollisionFreeCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "metric_table_collision_free"
+
+    min_success: dict[str, float] = Field(
+        {"paper": 0.95, "team8": 0.95, "team16": 0.90},
+        description="Least share of collision-free joint plans per scenario name.",
+    )
+    default_min_success: float = Field(
+        0.95, ge=0, le=1, description="The least share for scenarios min_success does not name."
+    )
+    methods: list[str] = Field(
+        ["baseline"],
+        min_length=1,
+        description=f"Methods the check holds to it, of {METHODS}; those guided_plans did not "
+        "run are skipped.",
+    )
+
+    @pydantic.field_validator("methods")
+    @classmethod
+    def _known_methods(cls, methods: list[str]) -> list[str]:
+        return known_methods(methods)
+
+    @pydantic.field_validator("min_success")
+    @classmethod
+    def _shares(cls, shares: dict[str, float]) -> dict[str, float]:
+        bad = {name: share for name, share in shares.items() if not 0 <= share <= 1}
+        if bad:
+            raise ValueError(f"min_success shares must be in [0, 1], got {bad}")
+        return shares
+
+
+@dg.asset_check(asset=metric_table, name="collision_free")
+def collision_free_plans(config: CollisionFreeCheckConfig, metric_table) -> dg.AssetCheckResult:
+    """On every scenario, each checked method's share of collision-free joint plans is at
+    least that scenario's min_success."""
+    rates = success_rates(metric_table)
+    checked = rates[rates.method.isin(config.methods)]
+    needed = checked.scenario.map(config.min_success).fillna(config.default_min_success)
+    return dg.AssetCheckResult(
+        passed=bool(len(checked)) and bool((checked.success >= needed).all()),
+        metadata={
+            "success": {f"{r.scenario}.{r.method}": float(r.success) for r in rates.itertuples()},
+            "wilson95": {
+                f"{r.scenario}.{r.method}": [float(r.success_low), float(r.success_high)]
+                for r in rates.itertuples()
+            },
+            "min_success": {**config.min_success, "other": config.default_min_success},
+            "methods": config.methods,
+        },
+    )
