@@ -77,8 +77,11 @@ ops:
   guided_plans:
     config:
       scenarios: [paper, team8, team16]
-      methods: [baseline, guided, guided_clearance]
-      repeats: 10
+      methods: [baseline, guided, guided_clearance, collision_cost, prioritized, retimed, profiled,
+        collision_cost_profiled, guided_profiled]
+      repeats: 10                 # the paper's paired repeats, for R_agent and R_obs
+      success_repeats: 50         # the collision-free rate of success_methods is over 50 plans
+      success_methods: [collision_cost, retimed, collision_cost_profiled]
       guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16
       guidance_window: 0.25
       max_gradient: 0.0
@@ -86,12 +89,25 @@ ops:
       ascent_steps: 4
       clearance_scale: 0.001
       clearance_margin: 0.5
+      separation_scale: 0.001     # this and the next two chosen on convoy16 (docs/decisions.md)
+      separation_margin: 0.7
+      separation_clearance_scale: 0.003
+      retiming_separation: 0.7    # rho_agent 0.508 plus room for the cars' tracking error
+      retiming_margin: 0.05
+      retiming_max_step: 0.42
+      retiming_max_speedup: 2.0
+      retiming_restarts: 12
       seed: 0
   metric_table_guidance_reduces_interference:   # asset check
     config:
       min_reduction: 13.6
       methods: [guided, guided_clearance]
       outside_noise: true
+  metric_table_collision_free:   # asset check: the best method's share of collision-free plans
+    config:
+      min_success: {paper: 0.95, team8: 0.95, team16: 0.9}
+      default_min_success: 0.95
+      methods: [collision_cost_profiled]
   executed_plans:
     config:
       lookahead_min: 0.6
@@ -102,11 +118,17 @@ ops:
       flip_up_z: 0.5
       nthread: 0
       gif_stride: 2
+      gif_scenario: team16
+      gif_method: collision_cost_profiled
   executed_plans_tracking_error:   # asset check
     config:
       max_mean_error: 0.3
-      methods: [baseline]
+      methods: [collision_cost_profiled]
   executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.95
-      methods: [baseline]
+      methods: [collision_cost_profiled]
+  executed_plans_car_contact:   # asset check
+    config:
+      max_share: 0.01
+      methods: [collision_cost_profiled]

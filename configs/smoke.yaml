@@ -31,10 +31,15 @@ ops:
   guided_plans:
     config:
       repeats: 2
+      success_repeats: 3
   metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
     config:
       min_reduction: -100.0
       outside_noise: false
+  metric_table_collision_free:   # asset check: smoke plans jump, few are collision-free
+    config:
+      min_success: {}
+      default_min_success: 0.0
   executed_plans:
     config:
       gif_stride: 4
@@ -44,3 +49,6 @@ ops:
   executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.0
+  executed_plans_car_contact:   # asset check
+    config:
+      max_share: 1.0

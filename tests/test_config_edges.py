@@ -55,8 +55,10 @@ CONFIGS = [
             GuidedPlansConfig,
             "methods",
             ["greedy"],
-            "accepted: ['baseline', 'guided', 'guided_clearance']",
+            "accepted: ['baseline', 'guided', 'guided_clearance', 'collision_cost'",
         ),
+        (GuidedPlansConfig, "success_methods", ["magic"], "unknown methods ['magic']"),
+        (GuidedPlansConfig, "retiming_separation", 0.0, "greater than 0"),
         (GuidedPlansConfig, "repeats", 0, "greater than or equal to 1"),
         (GuidedPlansConfig, "guidance_space", "x0", "accepted: ['noisy', 'clean']"),
         (GuidedPlansConfig, "ascent_steps", 0, "greater than or equal to 1"),
@@ -91,6 +93,9 @@ def test_each_config_names_an_op_of_the_code_location():
 
 
 def test_cross_field_errors_of_the_library_name_the_op():
+    with pytest.raises(ConfigFieldError, match=r"^guided_plans\.config: success_repeats must"):
+        config = GuidedPlansConfig(repeats=10, success_repeats=5)
+        config.library(config.to_library)
     with pytest.raises(ConfigFieldError, match=r"^mappo_critic\.config: target_distance"):
         config = MappoCriticConfig(target_distance_min=30.0, target_distance_max=5.0)
         config.library(config.to_library)

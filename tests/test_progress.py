@@ -147,7 +147,7 @@ def test_every_stage_measure_resolves_against_its_paper_params():
         "mappo_critic": MappoConfig().ppo.total_steps,
         "guided_plans": len(PlanningConfig().methods) * len(GuidedPlansConfig().scenarios),
     }
-    assert totals["single_agent_policy"] == 400_000 and totals["guided_plans"] == 9
+    assert totals["single_agent_policy"] == 400_000 and totals["guided_plans"] == 27  # 9 x 3
 
 
 class SlowConfig(dg.Config):

@@ -27,7 +27,6 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
 from mrdiff.coordination.collisions import step_distances
-from mrdiff.metrics import RHO_AGENT
 
 __all__ = ["RetimingConfig", "RetimingKind", "retime", "path_order"]
 
@@ -42,8 +41,10 @@ class RetimingConfig:
 
     kind: RetimingKind = "profile"
     """"delay": a start delay then constant speed; "profile": any speed profile (DP)."""
-    separation: float = RHO_AGENT
-    """Distance every pair must keep, at the states and along the steps (m)."""
+    separation: float = 0.7
+    """Distance every pair keeps, at the states and along the steps (m): rho_agent (0.508)
+    plus room for the cars' tracking error; at 0.508 the re-timed plans of `convoy16` left
+    0.44 % car-car contact when driven, at 0.7 0.16 % (docs/decisions.md)."""
     margin: float = 0.05
     """Extra distance the search keeps from the earlier robots' states and steps (m), so
     that the exact step-wise check, with both robots moving, passes."""

@@ -47,6 +47,13 @@ class ExecutedPlansConfig(EdgeConfig):
     flip_up_z: float = library_field(ExecutionConfig, "flip_up_z", ge=-1, le=1)
     nthread: int = library_field(ExecutionConfig, "sim.nthread", ge=0)
     gif_stride: int = Field(2, ge=1, description="One GIF frame every this many plan states.")
+    gif_scenario: str = Field(
+        "team16", description="Scenario of the GIF's joint run (the first one if it has none)."
+    )
+    gif_method: str = Field(
+        "collision_cost_profiled",
+        description="Method of the GIF's joint run (the first one if the scenario has none).",
+    )
 
     def to_library(self) -> ExecutionConfig:
         return ExecutionConfig(
@@ -125,8 +132,13 @@ def executed_plans(
         log(0, {"execution_seconds": seconds, **means})
         context.log.info(f"executed {len(metrics)} joint plans in {seconds:.1f} s")
         figures = _path_figures(executed, metrics)
-        # The GIF shows the first joint run: the first scenario's first method and repeat.
-        scenario, method, repeat = metrics.iloc[0][["scenario", "method", "repeat"]]
+        # The GIF shows repeat 0 of the configured scenario and method, else the first run.
+        wanted = metrics[
+            (metrics.scenario == config.gif_scenario) & (metrics.method == config.gif_method)
+        ]
+        scenario, method, repeat = (wanted if len(wanted) else metrics).iloc[0][
+            ["scenario", "method", "repeat"]
+        ]
         name = f"execution_{scenario}_{method}_r{int(repeat)}.gif"
         planned, positions, yaw, contact = _joint(executed, scenario, method, int(repeat))
         gifs[name] = execution_gif(
@@ -247,7 +259,9 @@ class TrackingCheckConfig(EdgeConfig):
     max_mean_error: float = Field(
         0.3, ge=0, description="Largest mean tracking error (m) of a checked method's runs."
     )
-    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+    methods: list[str] = Field(
+        ["collision_cost_profiled"], description="Methods the check holds to it."
+    )
 
 
 @dg.asset_check(asset=executed_plans, name="tracking_error")
@@ -271,7 +285,9 @@ class GoalReachCheckConfig(EdgeConfig):
     min_share: float = Field(
         0.95, ge=0, le=1, description="Least share of a checked method's robots at their goal."
     )
-    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+    methods: list[str] = Field(
+        ["collision_cost_profiled"], description="Methods the check holds to it."
+    )
 
 
 @dg.asset_check(asset=executed_plans, name="goal_reach")
@@ -301,7 +317,9 @@ class CarContactCheckConfig(EdgeConfig):
         le=1,
         description="Largest share of a checked method's robot-timesteps with car-car contact.",
     )
-    methods: list[str] = Field(["baseline"], description="Methods the check holds to it.")
+    methods: list[str] = Field(
+        ["collision_cost_profiled"], description="Methods the check holds to it."
+    )
 
 
 @dg.asset_check(asset=executed_plans, name="car_contact")

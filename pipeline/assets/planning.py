@@ -76,6 +76,7 @@ class GuidedPlansConfig(EdgeConfig):
     )
     repeats: int = library_field(PlanningConfig, "repeats", ge=1)
     success_repeats: int = library_field(PlanningConfig, "success_repeats", ge=1)
+    success_methods: list[str] = library_field(PlanningConfig, "success_methods")
     guidance_scale: float = library_field(PlanningConfig, "guidance.scale", ge=0)
     guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
     max_gradient: float = library_field(
@@ -91,6 +92,10 @@ class GuidedPlansConfig(EdgeConfig):
     clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
     separation_scale: float = library_field(PlanningConfig, "separation_scale", ge=0)
     separation_margin: float = library_field(PlanningConfig, "guidance.separation_margin", gt=0)
+    separation_clearance_scale: float = library_field(
+        PlanningConfig, "separation_clearance_scale", ge=0
+    )
+    retiming_separation: float = library_field(PlanningConfig, "retiming.separation", gt=0)
     retiming_margin: float = library_field(PlanningConfig, "retiming.margin", ge=0)
     retiming_max_step: float = library_field(PlanningConfig, "retiming.max_step", gt=0)
     retiming_max_speedup: float = library_field(PlanningConfig, "retiming.max_speedup", gt=0)
@@ -99,7 +104,7 @@ class GuidedPlansConfig(EdgeConfig):
         PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
     )
 
-    @pydantic.field_validator("methods")
+    @pydantic.field_validator("methods", "success_methods")
     @classmethod
     def _known_methods(cls, methods: list[str]) -> list[str]:
         return known_methods(methods)
@@ -109,20 +114,12 @@ class GuidedPlansConfig(EdgeConfig):
     def _known_space(cls, space: str) -> str:
         return known_space(space)
 
-    @pydantic.model_validator(mode="after")
-    def _enough_success_repeats(self):
-        if self.success_repeats < self.repeats:
-            raise ValueError(
-                f"success_repeats ({self.success_repeats}) must be >= repeats "
-                f"({self.repeats}): the paired repeats are the first of the success repeats"
-            )
-        return self
-
     def to_library(self) -> PlanningConfig:
         return PlanningConfig(
             methods=tuple(self.methods),
             repeats=self.repeats,
             success_repeats=self.success_repeats,
+            success_methods=tuple(self.success_methods),
             guidance=GuidanceConfig(
                 scale=self.guidance_scale,
                 window=self.guidance_window,
@@ -134,7 +131,9 @@ class GuidedPlansConfig(EdgeConfig):
             ),
             clearance_scale=self.clearance_scale,
             separation_scale=self.separation_scale,
+            separation_clearance_scale=self.separation_clearance_scale,
             retiming=RetimingConfig(
+                separation=self.retiming_separation,
                 margin=self.retiming_margin,
                 max_step=self.retiming_max_step,
                 max_speedup=self.retiming_max_speedup,
@@ -398,7 +397,7 @@ class CollisionFreeCheckConfig(EdgeConfig):
         0.95, ge=0, le=1, description="The least share for scenarios min_success does not name."
     )
     methods: list[str] = Field(
-        ["baseline"],
+        ["collision_cost_profiled"],
         min_length=1,
         description=f"Methods the check holds to it, of {METHODS}; those guided_plans did not "
         "run are skipped.",
