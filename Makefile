@@ -83,3 +83,4 @@ bench: install
 	$(PY) benchmarks/planning_scale.py   # needs diffusion_checkpoint and the set mappo_critic
 	$(PY) benchmarks/team_tradeoff.py   # needs lambda_sweep_summary (make sweep)
 	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans
+	$(PY) benchmarks/coordination_scale.py   # needs diffusion_checkpoint and the set mappo_critic

@@ -1,15 +1,18 @@
 """Collision-free joint plans and plan time against the team size N, for every method.
 
 On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make run`; the
-critic must be the set critic). For each N a team on a `--spacing` m grid crosses the paper
-maze from (-10, -10) to (10, 10) along the shared route, with the profile's settings
-(configs/paper.yaml's guided_plans). Per N and method: the share of collision-free joint
-plans over --repeats plans from independent noise (one batch) with its 95 % Wilson interval,
-the seconds per plan of that batch, and the seconds of one joint plan alone (--repeats 1,
-the median of --runs, after a warm-up).
+critic must be the set critic), with the profile's settings (configs/paper.yaml's
+guided_plans). For each N of --sizes a team on a --spacing m grid crosses the paper maze from
+(-10, -10) to (10, 10) along the shared route; with --scenarios, named scenarios instead (the
+validation ones: ring convoy convoy8 convoy16; settings are chosen there). Per team and
+method: the share of collision-free joint plans over --repeats plans from independent noise
+(one batch) with its 95 % Wilson interval, R_agent and R_obs, the share of robots that enter
+a wall, the mean path, the largest step ratio, the seconds per plan of that batch, and, with
+--alone, the seconds of one joint plan alone (the median of --runs after a warm-up).
 
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_scale.py
-     [--sizes 2 4 8 16 32] [--methods ...] [--repeats 10] [--runs 1] [--spacing 1.2]
+     [--sizes 2 4 8 16 32 | --scenarios ring convoy convoy8 convoy16] [--methods ...]
+     [--repeats 10] [--alone] [--runs 1] [--spacing 1.2] [--seed 3]
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ import yaml
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.envs.formation import grid_offsets
-from mrdiff.evaluation import evaluate_plans, success_rates
-from mrdiff.planning import METHODS, Scenario, plan_scenario
+from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.planning import METHODS, Scenario, load_scenario, plan_scenario
 from pipeline.assets.planning import GuidedPlansConfig
 from pipeline.storage import load_latest
 
@@ -46,9 +49,25 @@ def profile_config(methods: list[str]):
     return GuidedPlansConfig(**{**raw, "methods": methods}).to_library()
 
 
+def one_plan_seconds(model, critic, scenario, base, method: str, args) -> float:
+    """The median seconds of one joint plan alone, after a warm-up plan."""
+    alone = dataclasses.replace(
+        base, methods=(method,), repeats=1, success_repeats=1, seed=args.seed
+    )
+    plan_scenario(model, critic, scenario, alone)
+    seconds = []
+    for _ in range(args.runs):
+        begin = time.perf_counter()
+        plan_scenario(model, critic, scenario, alone)
+        seconds.append(time.perf_counter() - begin)
+    return statistics.median(seconds)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8, 16, 32])
+    parser.add_argument("--scenarios", nargs="+", help="named scenarios instead of --sizes")
+    parser.add_argument("--alone", action="store_true", help="also time one plan alone")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--runs", type=int, default=1)
@@ -59,44 +78,49 @@ def main() -> None:
         model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
         critic = critic_from_state(load_latest(instance, "mappo_critic"))
     base = profile_config(args.methods)
+    teams = (
+        [load_scenario(name) for name in args.scenarios]
+        if args.scenarios
+        else [team(n, args.spacing) for n in args.sizes]
+    )
     rows = []
-    for n in args.sizes:
-        scenario = team(n, args.spacing)
+    for scenario in teams:
         batch = dataclasses.replace(
-            base, repeats=args.repeats, success_repeats=args.repeats, seed=args.seed
+            base,
+            repeats=args.repeats,
+            success_repeats=args.repeats,
+            success_methods=tuple(args.methods),
+            seed=args.seed,
         )
-        plans = plan_scenario(model, critic, scenario, batch)
-        metrics = evaluate_plans(plans)
-        rates = success_rates(metrics).set_index("method")
-        per_plan = metrics.groupby("method").plan_seconds.mean()
+        metrics = evaluate_plans(plan_scenario(model, critic, scenario, batch))
+        summary = summarise(metrics).set_index("method")
         for method in args.methods:
-            alone = dataclasses.replace(
-                base, methods=(method,), repeats=1, success_repeats=1, seed=args.seed
-            )
-            plan_scenario(model, critic, scenario, alone)  # warm-up
-            seconds = []
-            for _ in range(args.runs):
-                begin = time.perf_counter()
-                plan_scenario(model, critic, scenario, alone)
-                seconds.append(time.perf_counter() - begin)
-            rate = rates.loc[method]
-            rows.append(
-                {
-                    "n": n,
-                    "method": method,
-                    "success": float(rate.success),
-                    "low": float(rate.success_low),
-                    "high": float(rate.success_high),
-                    "batch_s_per_plan": float(per_plan[method]),
-                    "one_plan_s": statistics.median(seconds),
-                }
-            )
-            r = rows[-1]
+            row = summary.loc[method]
+            r = {
+                "team": scenario.name,
+                "n": scenario.n_robots,
+                "method": method,
+                "success": float(row.success),
+                "low": float(row.success_low),
+                "high": float(row.success_high),
+                "r_agent": float(row.r_agent_mean),
+                "r_obs": float(row.r_obs_mean),
+                "in_wall_pct": float(row.in_wall_pct_mean),
+                "path_m": float(row.path_length_m_mean),
+                "max_step_ratio": float(row.max_step_ratio),
+                "batch_s_per_plan": float(row.plan_seconds_mean),
+            }
+            if args.alone:
+                r["one_plan_s"] = one_plan_seconds(model, critic, scenario, base, method, args)
+            rows.append(r)
+            alone = f", one plan alone {r['one_plan_s']:.2f} s" if args.alone else ""
             print(
-                f"N {n:>2} {method:>22}: collision-free {100 * r['success']:5.1f} % "
-                f"[{100 * r['low']:.0f}, {100 * r['high']:.0f}] of {args.repeats}, "
-                f"{r['batch_s_per_plan']:.2f} s a plan in the batch, one plan alone "
-                f"{r['one_plan_s']:.2f} s",
+                f"{scenario.name:>9} {method:>24}: collision-free {100 * r['success']:5.1f} % "
+                f"[{100 * r['low']:.0f}, {100 * r['high']:.0f}] of {args.repeats}, R_agent "
+                f"{r['r_agent']:5.1f} %, R_obs {r['r_obs']:4.2f} %, in a wall "
+                f"{r['in_wall_pct']:4.1f} %, path {r['path_m']:.1f} m, step ratio "
+                f"{r['max_step_ratio']:.1f}, {r['batch_s_per_plan']:.2f} s a plan in the "
+                f"batch{alone}",
                 flush=True,
             )
     print(json.dumps(rows))

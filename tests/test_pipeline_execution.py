@@ -10,8 +10,10 @@ from tiny_profile import TINY_PIPELINE_OPS
 
 from pipeline import home
 from pipeline.assets.execution import (
+    CarContactCheckConfig,
     GoalReachCheckConfig,
     TrackingCheckConfig,
+    executed_car_contact,
     executed_goal_reach,
     executed_plans,
     executed_tracking_error,
@@ -145,16 +147,29 @@ def test_checks_hold_the_configured_methods_to_their_thresholds():
             _executed([2.0, 2.0, 2.0, 2.0], [False] * 4, "guided"),
         ]
     )
-    tracking = executed_tracking_error(TrackingCheckConfig(max_mean_error=0.2), table)
+    table["car_contact"] = [False, False, False, True] + [True] * 4
+    base = ["baseline"]
+    tracking = executed_tracking_error(TrackingCheckConfig(max_mean_error=0.2, methods=base), table)
     assert tracking.passed  # baseline 0.2 m; guided is reported, not held
     assert tracking.metadata["mean_tracking_error_m"].value == pytest.approx(
         {"baseline": 0.2, "guided": 2.0}
     )
-    strict = executed_tracking_error(TrackingCheckConfig(max_mean_error=0.19), table)
+    strict = executed_tracking_error(TrackingCheckConfig(max_mean_error=0.19, methods=base), table)
     assert not strict.passed
     both = executed_tracking_error(
         TrackingCheckConfig(max_mean_error=0.3, methods=["baseline", "guided"]), table
     )
     assert not both.passed
-    assert not executed_goal_reach(GoalReachCheckConfig(min_share=0.95), table).passed
-    assert executed_goal_reach(GoalReachCheckConfig(min_share=0.75), table).passed
+    assert not executed_goal_reach(GoalReachCheckConfig(min_share=0.95, methods=base), table).passed
+    assert executed_goal_reach(GoalReachCheckConfig(min_share=0.75, methods=base), table).passed
+    # Car-car contact in 1 of the baseline's 4 robot-timesteps: 25 %.
+    contact = executed_car_contact(CarContactCheckConfig(max_share=0.25, methods=base), table)
+    assert contact.passed
+    assert contact.metadata["car_contact_share"].value == pytest.approx(
+        {"baseline": 0.25, "guided": 1.0}
+    )
+    assert not executed_car_contact(
+        CarContactCheckConfig(max_share=0.2, methods=base), table
+    ).passed
+    # A method the run did not plan is no pass.
+    assert not executed_car_contact(CarContactCheckConfig(), table).passed
