@@ -114,4 +114,7 @@ def wilson_interval(
     rate, z2 = successes / trials, z * z / trials
     centre = (rate + z2 / 2) / (1 + z2)
     half = z / (1 + z2) * math.sqrt(rate * (1 - rate) / trials + z2 / (4 * trials))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # At k = 0 (k = n) the bound is exactly 0 (1); the formula gives it up to rounding.
+    low = 0.0 if successes == 0 else centre - half
+    high = 1.0 if successes == trials else centre + half
+    return low, high

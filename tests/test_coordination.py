@@ -79,6 +79,9 @@ def test_wilson_interval_by_hand():
     # All successes: the interval reaches 1 and is not empty.
     low, high = wilson_interval(50, 50)
     assert high == pytest.approx(1.0) and low == pytest.approx(1 / (1 + z * z / 50))
+    # At k = 0 the lower bound is exactly 0 (the formula's rounding would put it above the
+    # rate, and a plot's error bar below zero).
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
     with pytest.raises(ValueError, match="successes <= trials"):
         wilson_interval(11, 10)
 

@@ -8,7 +8,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze, load_maze
-from mrdiff.plots import draw_maze, plot_joint_plans, plot_maze_route, plot_rates, plot_sweep
+from mrdiff.plots import (
+    draw_maze,
+    plot_joint_plans,
+    plot_maze_route,
+    plot_rates,
+    plot_success_by_team,
+    plot_sweep,
+)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -147,3 +154,24 @@ def test_sweep_curves_carry_the_means_and_mark_the_choice():
         assert list(curve.get_ydata()) == means
         assert list(chosen.get_xdata()) == [10.0, 10.0]
         assert ax.get_xlim()[0] == pytest.approx(-5.0)  # half the smallest lambda swept
+
+
+def test_success_lines_carry_the_rates_at_every_team_size():
+    import pandas as pd
+
+    from mrdiff.stats import wilson_interval
+
+    rows = []
+    for method, hits in (("baseline", (0, 0, 0)), ("best", (10, 9, 10))):
+        for n, k in zip((4, 8, 16), hits, strict=True):
+            low, high = wilson_interval(k, 10)
+            rows.append((method, n, k / 10, low, high))
+    summary = pd.DataFrame(
+        rows, columns=["method", "n_robots", "success", "success_low", "success_high"]
+    )
+    fig = plot_success_by_team(summary, title="success")
+    lines = {c.get_label(): c.lines[0] for c in fig.axes[0].containers}
+    assert set(lines) == {"baseline", "best"}
+    assert list(lines["best"].get_xdata()) == [4, 8, 16]
+    assert list(lines["best"].get_ydata()) == pytest.approx([100.0, 90.0, 100.0])
+    assert list(lines["baseline"].get_ydata()) == [0.0, 0.0, 0.0]
