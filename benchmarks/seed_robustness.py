@@ -37,7 +37,7 @@ import yaml
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from mrdiff.planning import summarise  # noqa: E402
+from mrdiff.evaluation import summarise  # noqa: E402
 from pipeline.storage import load_latest  # noqa: E402
 
 SELECTION = "diffusion_checkpoint,mappo_critic,guided_plans,metric_table"

@@ -15,7 +15,8 @@ ASSETS = list(defs.assets)
 
 
 def run(instance, selection=None, **planning):
-    ops = {**TINY_PIPELINE_OPS, "guided_plans": {"config": {"repeats": 2, **planning}}}
+    tiny = TINY_PIPELINE_OPS["guided_plans"]["config"]
+    ops = {**TINY_PIPELINE_OPS, "guided_plans": {"config": {**tiny, "repeats": 2, **planning}}}
     if selection is not None:  # Dagster accepts config only for the selected ops
         ops = {k: v for k, v in ops.items() if k in {s.to_user_string() for s in selection}}
     return dg.materialize(
@@ -44,10 +45,12 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     assert set(hits(first)) == {a.key.to_user_string() for a in ASSETS}
     plans = load_latest(instance, "guided_plans")
     metrics = load_latest(instance, "metric_table")
-    assert set(plans.method) == {"baseline", "guided", "guided_clearance"}
+    methods = TINY_PIPELINE_OPS["guided_plans"]["config"]["methods"]
+    assert set(plans.method) == set(methods)
     # methods x repeats x robots (paper, team8, team16) x H
-    assert len(plans) == 3 * 2 * (4 + 8 + 16) * 176
-    assert len(metrics) == 3 * 2 * 3 and (metrics.goal_error_m < 1e-4).all()
+    assert len(plans) == len(methods) * 2 * (4 + 8 + 16) * 176
+    assert len(metrics) == len(methods) * 2 * 3 and (metrics.goal_error_m < 1e-4).all()
+    assert metrics.collision_free.dtype == bool and metrics.paired.all()
     (table,) = first.asset_materializations_for_node("metric_table")
     for name in ("paper", "team8", "team16"):
         assert f"| {name} | guided |" in table.metadata["table_summary"].value

@@ -29,7 +29,16 @@ TINY_OPS = {
 TINY_PIPELINE_OPS = {
     **TINY_OPS,
     "single_agent_policy_held_out_success": {"config": {"min_success": 0.0}},
-    "guided_plans": {"config": {"repeats": 2, "success_repeats": 2}},
+    # The paper's three methods and the best coordination method (every method's planning is
+    # tested in tests/test_coordination.py); untrained plans wander: no re-timing restarts.
+    "guided_plans": {
+        "config": {
+            "methods": ["baseline", "guided", "guided_clearance", "collision_cost_profiled"],
+            "repeats": 2,
+            "success_repeats": 2,
+            "retiming_restarts": 0,
+        }
+    },
     "metric_table_guidance_reduces_interference": {
         "config": {"min_reduction": -100.0, "outside_noise": False}
     },
