@@ -8,7 +8,7 @@ import pandas as pd
 
 from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.maze import load_maze
-from mrdiff.metrics import interference
+from mrdiff.metrics import interference, step_ratios
 from mrdiff.stats import paired_comparison, wilson_interval
 
 __all__ = [
@@ -45,8 +45,7 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
         maze_name = first.maze.iloc[0]
         maze = mazes.setdefault(maze_name, load_maze(maze_name))
         goals = first[["goal_x", "goal_y"]].to_numpy(float)
-        steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
-        ratio = steps.max(axis=1) / np.maximum(np.median(steps, axis=1), 1e-9)
+        steps, ratio = step_ratios(positions)
         rows.append(
             {
                 "scenario": scenario,

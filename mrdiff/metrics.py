@@ -13,7 +13,14 @@ import numpy as np
 from mrdiff.maze import Maze
 from mrdiff.sim.car import ROBOT_RADIUS
 
-__all__ = ["plan_quality", "interference", "nearest_neighbour_distance", "RHO_OBS", "RHO_AGENT"]
+__all__ = [
+    "plan_quality",
+    "step_ratios",
+    "interference",
+    "nearest_neighbour_distance",
+    "RHO_OBS",
+    "RHO_AGENT",
+]
 
 RHO_OBS = ROBOT_RADIUS
 """The paper's obstacle interference threshold rho_obs = 0.254 m (one robot radius)."""
@@ -57,6 +64,13 @@ def interference(positions: np.ndarray, goals: np.ndarray, maze: Maze) -> dict[s
     }
 
 
+def step_ratios(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step lengths [B, H - 1] of plans [B, H, 2], and each plan's largest step over its own
+    median step [B] (a jump, e.g. next to an inpainted end)."""
+    steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+    return steps, steps.max(axis=1) / np.maximum(np.median(steps, axis=1), 1e-9)
+
+
 def plan_quality(
     positions: np.ndarray,
     starts: np.ndarray,
@@ -76,8 +90,7 @@ def plan_quality(
     """
     positions = np.asarray(positions, dtype=float)
     clearance = maze.sdf(positions)
-    steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
-    ratio = steps.max(axis=1) / np.maximum(np.median(steps, axis=1), 1e-9)
+    steps, ratio = step_ratios(positions)
     return {
         "start_error_m": float(np.abs(positions[:, 0] - starts).max()),
         "goal_error_m": float(np.abs(positions[:, -1] - goals).max()),
