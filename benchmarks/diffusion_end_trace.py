@@ -1,10 +1,10 @@
 """Where a jump beside the goal comes from: the control point before the goal, traced
 through the reverse process, for the check's plans that jump.
 
-For the held-out pairs of the plan-quality check (seed 7777), sampled without smoothing, it
-prints each jumping plan's ratio (largest step over its median step), its length and the
-distance of the second-last control point from the goal in the predicted clean plan at
-several denoising steps t, beside what the data would put there: the training
+For held-out pairs (by default seed 7777, the check's pairs when this was written), sampled
+without smoothing, it prints each jumping plan's ratio (largest step over its median step),
+its length and the distance of the second-last control point from the goal in the predicted
+clean plan at several denoising steps t, beside what the data would put there: the training
 trajectories' own offset is proportional to their length (their median offset / length is
 printed). An offset fixed at t = T-1 is the network's prior from (start, goal) alone, not an
 error of the last, nearly clean steps.

@@ -1,9 +1,10 @@
 """The plan-quality figures of one trained diffusion model under several smoothing taus.
 
 Smoothing acts at sampling only, so one model serves every tau. The taus are compared on
-held-out pairs drawn with seeds other than the check's (7777), so that the check's pairs
-stay a test; `--seeds 7777` reports them. Figures are means over the seeds' pairs (the
-largest step and the largest ratio: the largest over them). E.g., on the pipeline's model:
+held-out pairs drawn with seeds other than the check's (7777 when tau was chosen, now
+20261218), so that the check's pairs stay a test; `--seeds 20261218 --pairs 400` reports
+them. Figures are means over the seeds' pairs (the largest step and the largest ratio: the
+largest over them). E.g., on the pipeline's model:
 
   MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
       benchmarks/diffusion_smoothing.py --taus 0 30 100 300 1000

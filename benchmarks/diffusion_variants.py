@@ -9,7 +9,8 @@ e.g.
       benchmarks/diffusion_variants.py epochs=40 end_weight=1 torch_threads=1
 
 `save=PATH` also writes the checkpoint there. Prints the training time and the quality
-(the maze and pairs of the paper profile's check: 100 pairs, seed 7777), and, last, one
+(the maze and pairs of the paper profile's check: 400 pairs, seed 20261218; the variants
+of docs/decisions.md were compared on its earlier 100 pairs, seed 7777), and, last, one
 JSON line.
 """
 

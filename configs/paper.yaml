@@ -42,8 +42,8 @@ ops:
       ema_decay: 0.99
       seed: 0
       maze: paper
-      eval_pairs: 100
-      eval_seed: 7777
+      eval_pairs: 400             # the plan-quality check's pairs, from a seed no tuning used
+      eval_seed: 20261218
   diffusion_checkpoint_plan_quality:   # asset check
     config:
       max_wall_contact: 0.05
@@ -81,7 +81,7 @@ ops:
         collision_cost_profiled, guided_profiled]
       repeats: 10                 # the paper's paired repeats, for R_agent and R_obs
       success_repeats: 50         # the collision-free rate of success_methods is over 50 plans
-      success_methods: [collision_cost, retimed, collision_cost_profiled]
+      success_methods: [collision_cost, collision_cost_profiled, guided_profiled]
       guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16
       guidance_window: 0.25
       max_gradient: 0.0
@@ -92,6 +92,8 @@ ops:
       separation_scale: 0.001     # this and the next two chosen on convoy16 (docs/decisions.md)
       separation_margin: 0.7
       separation_clearance_scale: 0.003
+      place_scale: 0.003          # chosen on block16 and convoy16 (docs/decisions.md)
+      place_margin: 0.8
       retiming_separation: 0.7    # rho_agent 0.508 plus room for the cars' tracking error
       retiming_margin: 0.05
       retiming_max_step: 0.42
@@ -107,7 +109,7 @@ ops:
     config:
       min_success: {paper: 0.95, team8: 0.95, team16: 0.9}
       default_min_success: 0.95
-      methods: [collision_cost_profiled]
+      methods: [guided_profiled]
   executed_plans:
     config:
       lookahead_min: 0.6
@@ -119,16 +121,16 @@ ops:
       nthread: 0
       gif_stride: 2
       gif_scenario: team16
-      gif_method: collision_cost_profiled
+      gif_method: guided_profiled
   executed_plans_tracking_error:   # asset check
     config:
       max_mean_error: 0.3
-      methods: [collision_cost_profiled]
+      methods: [guided_profiled]
   executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.95
-      methods: [collision_cost_profiled]
+      methods: [guided_profiled]
   executed_plans_car_contact:   # asset check
     config:
       max_share: 0.01
-      methods: [collision_cost_profiled]
+      methods: [guided_profiled]

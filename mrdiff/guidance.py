@@ -23,7 +23,7 @@ from typing import Literal, get_args
 
 import torch
 
-from mrdiff.coordination.separation import separation_cost
+from mrdiff.coordination.separation import place_cost, separation_cost
 from mrdiff.critic import AnyCritic, trajectory_value
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.maze import Maze
@@ -69,12 +69,18 @@ class GuidanceConfig:
     separation`; 0: none). No critic: the ablation of the learned value."""
     separation_margin: float = 0.7
     """Pairs of states closer than this (m) are pushed apart (rho_agent is 0.508 m)."""
+    place_scale: float = 0.0
+    """Weight of the cost of passing near the other robots' starts and goals, where they
+    stand still (`mrdiff.coordination.separation.place_cost`; 0: none)."""
+    place_margin: float = 0.8
+    """States closer than this (m) to another robot's start or goal are pushed away."""
 
     def __post_init__(self) -> None:
         labels = {
             "scale": "guidance scale lambda",
             "clearance_scale": "clearance_scale",
             "separation_scale": "separation_scale",
+            "place_scale": "place_scale",
         }
         for name in labels:
             if getattr(self, name) < 0:
@@ -93,14 +99,15 @@ class GuidanceConfig:
                 f"one gradient scaled by Sigma_t), got space {self.space!r}; set ascent_steps "
                 "to 1 for the noisy space"
             )
-        for name in ("clearance_margin", "separation_margin"):
+        for name in ("clearance_margin", "separation_margin", "place_margin"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
     @property
     def idle(self) -> bool:
         """No term has a weight: the guide adds nothing."""
-        return self.scale == 0 and self.clearance_scale == 0 and self.separation_scale == 0
+        weights = (self.scale, self.clearance_scale, self.separation_scale, self.place_scale)
+        return not any(weights)
 
 
 def clip_per_state(gradient: torch.Tensor, max_norm: float | None) -> torch.Tensor:
@@ -125,18 +132,27 @@ class JointGuide:
         offsets: torch.Tensor | None = None,
         maze: Maze | None = None,
         fixed: torch.Tensor | None = None,
+        places: torch.Tensor | None = None,
     ):
         """fixed [R, K, H, 2]: plans (metres) of K robots per repeat that are already
-        decided; the separation term keeps the guided robots away from them too."""
+        decided; the separation term keeps the guided robots away from them too. places
+        [N, P, 2]: where each robot stands still (its start and goal, metres), which the
+        place term keeps the other robots away from."""
         if config.scale > 0 and (critic is None or target is None or offsets is None):
             raise ValueError("value guidance (scale > 0) needs the critic, target and offsets")
         if config.clearance_scale > 0 and maze is None:
             raise ValueError("clearance guidance (clearance_scale > 0) needs the maze")
+        if config.place_scale > 0 and (places is None or len(places) != n_robots):
+            raise ValueError(
+                f"the place term (place_scale > 0) needs places [{n_robots}, P, 2], one row "
+                f"per robot; got {None if places is None else tuple(places.shape)}"
+            )
         if critic is not None:
             critic.check_team(n_robots)
         self.model, self.config, self.n_robots = model, config, n_robots
         self.critic, self.maze = critic, maze
         self.fixed = None if fixed is None else torch.as_tensor(fixed, dtype=torch.float32)
+        self.places = None if places is None else torch.as_tensor(places, dtype=torch.float32)
         self.target = None if target is None else torch.as_tensor(target, dtype=torch.float32)
         self.offsets = None if offsets is None else torch.as_tensor(offsets, dtype=torch.float32)
         self.guided_below = round(config.window * model.config.n_steps)
@@ -147,14 +163,17 @@ class JointGuide:
         return self.config.space
 
     def objective(self, x: torch.Tensor) -> torch.Tensor:
-        """lambda V(X) - clearance_scale W(X) - separation_scale C(X), summed over repeats,
-        of x [R * N, H, state]."""
+        """lambda V(X) - clearance_scale W(X) - separation_scale C(X) - place_scale P(X),
+        summed over repeats, of x [R * N, H, state]."""
         positions = self.model.states(x)[..., :2]
         joint = positions.reshape(-1, self.n_robots, *positions.shape[1:])  # [R, N, H, 2]
         total = x.new_zeros(())
         if self.config.separation_scale > 0:
             cost = separation_cost(joint, self.config.separation_margin, self.fixed)
             total = total - self.config.separation_scale * cost.sum()
+        if self.config.place_scale > 0:
+            cost = place_cost(joint, self.places, self.config.place_margin)
+            total = total - self.config.place_scale * cost.sum()
         if self.config.scale > 0:
             value = trajectory_value(self.critic, joint, self.target, self.offsets)
             total = total + self.config.scale * value.sum()

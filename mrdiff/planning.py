@@ -6,13 +6,15 @@ repeats x N robots go through the sampler as one batch, so the cost is linear in
   baseline          no guidance;
   guided            Algorithm 1, the MAPPO value guide (in the clean space);
   guided_clearance  the value guide plus a wall-clearance term from the maze SDF;
-  collision_cost    an analytic separation cost between robots plus the wall term, guided
-                    as `guided` is: the ablation of the learned critic;
+  collision_cost    analytic costs only: the separation between robots, the others' starts
+                    and goals kept clear, and the wall term, guided as `guided` is: the
+                    ablation of the learned critic;
   prioritized       robots sampled one after another, each guided away from the fixed plans
                     of those before it (MMD's prioritized planning);
   retimed           the baseline's paths, each robot delayed at its start, in priority order;
   *_profiled        a method's paths re-timed with a speed profile along each path, in
-                    priority order (`mrdiff.coordination.retiming`).
+                    priority order (`mrdiff.coordination.retiming`); guided_profiled is
+                    guided_clearance with the others' starts and goals kept clear.
 For each repeat every method starts from the same initial noise and draws the same noise at
 every step (a paired comparison).
 """
@@ -53,6 +55,7 @@ __all__ = [
     "METHOD_SPECS",
     "plan_scenario",
     "PLAN_SCHEMA",
+    "BEST_METHOD",
     "TEST_SCENARIOS",
 ]
 
@@ -178,6 +181,8 @@ class MethodSpec:
     """The wall-clearance term (weight clearance_scale)."""
     separation: bool = False
     """The analytic separation term (weight separation_scale)."""
+    places: bool = False
+    """The term that keeps each robot off the others' starts and goals (weight place_scale)."""
     retiming: RetimingKind | None = None
     """Re-time the sampled plans along their paths (`mrdiff.coordination.retiming`)."""
 
@@ -186,14 +191,21 @@ METHOD_SPECS: dict[str, MethodSpec] = {
     "baseline": MethodSpec(),
     "guided": MethodSpec(value=True),
     "guided_clearance": MethodSpec(value=True, clearance=True),
-    "collision_cost": MethodSpec(clearance=True, separation=True),
+    "collision_cost": MethodSpec(clearance=True, separation=True, places=True),
     "prioritized": MethodSpec(sampler="prioritized", clearance=True, separation=True),
     "retimed": MethodSpec(retiming="delay"),
     "profiled": MethodSpec(retiming="profile"),
-    "collision_cost_profiled": MethodSpec(clearance=True, separation=True, retiming="profile"),
-    "guided_profiled": MethodSpec(value=True, clearance=True, retiming="profile"),
+    "collision_cost_profiled": MethodSpec(
+        clearance=True, separation=True, places=True, retiming="profile"
+    ),
+    "guided_profiled": MethodSpec(value=True, clearance=True, places=True, retiming="profile"),
 }
 assert set(METHOD_SPECS) == set(METHODS)
+
+BEST_METHOD: Method = "guided_profiled"
+"""The method the collision-free and execution checks hold to their targets: the one at
+100 % collision-free on every validation scenario (docs/decisions.md, "Collision-free joint
+plans")."""
 
 
 @dataclass(frozen=True)
@@ -207,9 +219,15 @@ class PlanningConfig:
     success_repeats: int = 50
     """Joint plans, from independent noise, that each of `success_methods` plans and its
     collision-free rate is taken over (>= repeats; ten give a rate in steps of 10 %)."""
-    success_methods: tuple[Method, ...] = ("collision_cost", "retimed", "collision_cost_profiled")
-    """Methods planned success_repeats times; the others plan `repeats` joint plans (the
-    MAPPO-guided samplers cost 3-4x the baseline's at 16 robots, docs/decisions.md)."""
+    success_methods: tuple[Method, ...] = (
+        "collision_cost",
+        "collision_cost_profiled",
+        "guided_profiled",
+    )
+    """Methods planned success_repeats times: the best method and its analytic counterparts
+    (collision_cost shares collision_cost_profiled's samples); the others plan `repeats` joint
+    plans (the MAPPO-guided samplers cost 3-4x the
+    baseline's at 16 robots, docs/decisions.md)."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
     terms' weights are `clearance_scale` and `separation_scale` below, applied to the
@@ -224,6 +242,9 @@ class PlanningConfig:
     """Weight of the wall term in the methods with the separation cost: pushed apart, robots
     reach walls the value guide leaves alone, and at clearance_scale's weight 2 % of them
     entered one on `convoy16` (docs/decisions.md)."""
+    place_scale: float = 0.003
+    """Weight of the term that keeps robots off the others' starts and goals, in the methods
+    that have one (chosen on `block16` and `convoy16`, docs/decisions.md)."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
     """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
     seed: int = 0
@@ -243,7 +264,12 @@ class PlanningConfig:
                 f"success_repeats must be >= repeats ({self.repeats}): the paired repeats are "
                 f"the first of the success repeats; got {self.success_repeats}"
             )
-        for name in ("clearance_scale", "separation_scale", "separation_clearance_scale"):
+        for name in (
+            "clearance_scale",
+            "separation_scale",
+            "separation_clearance_scale",
+            "place_scale",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
             if hasattr(self.guidance, name) and getattr(self.guidance, name) != 0:
@@ -256,6 +282,11 @@ class PlanningConfig:
             raise ValueError(
                 f"methods {needs} use the separation cost, but separation_scale is 0: set it "
                 "positive or leave those methods out"
+            )
+        if self.guidance.place_scale != 0:
+            raise ValueError(
+                f"guidance.place_scale = {self.guidance.place_scale} would be ignored: set "
+                "PlanningConfig.place_scale, the weight of that term in the methods that use it"
             )
 
     def plans_of(self, method: str) -> int:
@@ -276,6 +307,7 @@ class PlanningConfig:
                 else self.clearance_scale
             ),
             separation_scale=self.separation_scale if spec.separation else 0.0,
+            place_scale=self.place_scale if spec.places else 0.0,
         )
         return None if config.idle else config
 
@@ -381,6 +413,7 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             target=torch.tensor(scenario.goal),
             offsets=torch.tensor(scenario.offsets),
             maze=maze,
+            places=torch.tensor(np.stack([scenario.starts(), scenario.goals()], axis=1)),
         )
     return model.sample(starts, goals, initial_noise=noise, step_noise=step_noise, guide=guide)
 

@@ -11,7 +11,7 @@ import torch
 from mrdiff.coordination.collisions import joint_conflicts, pair_step_distances
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
-from mrdiff.coordination.separation import separation_cost
+from mrdiff.coordination.separation import place_cost, separation_cost
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.evaluation import evaluate_plans, joint_positions, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide
@@ -104,6 +104,21 @@ def test_separation_cost_and_its_gradient_by_hand():
     assert separation_cost(far, 0.5).item() == 0.0
 
 
+def test_place_cost_counts_only_the_other_robots_places():
+    # Robot 0 stands 0.3 m from robot 1's start (margin 0.5): (0.5 - 0.3)^2 = 0.04. Its own
+    # start, where it stands, and robot 1's goal, 5 m away, add nothing; robot 1's state is
+    # 0.4 m from robot 0's goal: (0.5 - 0.4)^2 = 0.01.
+    positions = torch.tensor([[[[0.0, 0.0]], [[3.0, 0.4]]]], requires_grad=True)  # [1, 2, 1, 2]
+    places = torch.tensor([[[0.0, 0.0], [3.0, 0.0]], [[0.3, 0.0], [5.0, 5.0]]])  # [2, 2, 2]
+    cost = place_cost(positions, places, 0.5)
+    assert cost.item() == pytest.approx(0.05, rel=1e-4)
+    (gradient,) = torch.autograd.grad(cost.sum(), positions)
+    assert gradient[0, 0, 0].tolist() == pytest.approx([0.4, 0.0], abs=1e-4)  # ascent: away
+    assert gradient[0, 1, 0].tolist() == pytest.approx([0.0, -0.2], abs=1e-4)
+    with pytest.raises(ValueError, match="places are given for 3 robots, the plans have 2"):
+        place_cost(positions, torch.zeros(3, 2, 2), 0.5)
+
+
 @pytest.mark.parametrize("kind", ["delay", "profile"])
 def test_retiming_resolves_a_crossing_along_the_same_paths(kind):
     # Two robots cross at the origin at the same time: the later one in the order waits.
@@ -183,6 +198,28 @@ def test_collision_cost_guidance_passes_head_on():
     plans = model.sample(STARTS, GOALS, seed=0, guide=guide)
     assert _conflicts(plans)["collision_free"], _conflicts(plans)
     np.testing.assert_allclose(plans[:, -1].numpy(), GOALS.numpy())
+
+
+def test_the_place_term_keeps_a_path_off_another_robots_goal():
+    # Robot 0 drives along y = 0.1 across robot 1's goal at the origin; robot 1 arrives there
+    # from below. Unguided, robot 0 runs over the place where robot 1 will stand.
+    model = _straight_line_model()
+    starts = torch.tensor([[-4.0, 0.1], [0.0, -4.0]])
+    goals = torch.tensor([[4.0, 0.1], [0.0, 0.0]])
+    places = torch.stack([starts, goals], dim=1)
+    config = GuidanceConfig(scale=0.0, window=1.0, place_scale=SEPARATION, place_margin=0.8)
+    guide = JointGuide(model, config, n_robots=2, places=places)
+    plans = model.sample(starts, goals, seed=0, guide=guide)[..., :2]
+    alone = model.sample(starts, goals, seed=0)[..., :2]
+
+    def gap(plan):  # robot 0's closest approach to robot 1's goal
+        return plan[0].sub(goals[1]).norm(dim=-1).min().item()
+
+    assert gap(alone) < 0.15
+    assert gap(plans) > 0.6
+    np.testing.assert_allclose(plans[:, -1].numpy(), goals.numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match=r"needs places \[2, P, 2\], one row per robot; got None"):
+        JointGuide(model, config, n_robots=2)
 
 
 def test_prioritized_sampling_passes_head_on():

@@ -66,7 +66,9 @@ def test_the_validation_variant_of_paper_shares_its_route_from_other_places():
     assert metrics["r_agent"] >= 40.0
 
 
-@pytest.mark.parametrize("name, variant", [("team8", "convoy8"), ("team16", "convoy16")])
+@pytest.mark.parametrize(
+    "name, variant", [("team8", "convoy8"), ("team16", "convoy16"), ("team16", "block16")]
+)
 def test_the_team_scenarios_and_their_validation_variants(name, variant):
     """8 and 16 robots about 1.5 m apart on `paper`'s shared route, and for each a
     validation variant of the same size from other places whose oracle interferes too."""

@@ -33,7 +33,7 @@ TINY_PIPELINE_OPS = {
     # tested in tests/test_coordination.py); untrained plans wander: no re-timing restarts.
     "guided_plans": {
         "config": {
-            "methods": ["baseline", "guided", "guided_clearance", "collision_cost_profiled"],
+            "methods": ["baseline", "guided", "guided_clearance", "guided_profiled"],
             "repeats": 2,
             "success_repeats": 2,
             "retiming_restarts": 0,

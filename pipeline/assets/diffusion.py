@@ -62,9 +62,16 @@ class DiffusionStageConfig(EdgeConfig):
     )
     maze: str = Field("paper", description="Maze of the held-out evaluation pairs.")
     eval_pairs: int = Field(
-        100, ge=1, description="Held-out start/goal pairs for the quality check."
+        400,
+        ge=1,
+        description="Held-out start/goal pairs for the quality check (at 2.5 % of plans "
+        "jumping, 100 pairs show none with probability 8 %).",
     )
-    eval_seed: int = Field(7_777, ge=0, description="Seed of the held-out pairs and their noise.")
+    eval_seed: int = Field(
+        20_261_218,
+        ge=0,
+        description="Seed of the held-out pairs and their noise; no setting was tuned on it.",
+    )
 
     def to_library(self) -> DiffusionConfig:
         return DiffusionConfig(

@@ -21,6 +21,7 @@ from mrdiff.execution import (
 )
 from mrdiff.execution_plots import execution_gif, plot_planned_executed, plot_planned_vs_executed
 from mrdiff.maze import load_maze
+from mrdiff.planning import BEST_METHOD
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig
 from pipeline.assets.planning import guided_plans, metric_table
@@ -51,7 +52,7 @@ class ExecutedPlansConfig(EdgeConfig):
         "team16", description="Scenario of the GIF's joint run (the first one if it has none)."
     )
     gif_method: str = Field(
-        "collision_cost_profiled",
+        BEST_METHOD,
         description="Method of the GIF's joint run (the first one if the scenario has none).",
     )
 
@@ -259,9 +260,7 @@ class TrackingCheckConfig(EdgeConfig):
     max_mean_error: float = Field(
         0.3, ge=0, description="Largest mean tracking error (m) of a checked method's runs."
     )
-    methods: list[str] = Field(
-        ["collision_cost_profiled"], description="Methods the check holds to it."
-    )
+    methods: list[str] = Field([BEST_METHOD], description="Methods the check holds to it.")
 
 
 @dg.asset_check(asset=executed_plans, name="tracking_error")
@@ -285,9 +284,7 @@ class GoalReachCheckConfig(EdgeConfig):
     min_share: float = Field(
         0.95, ge=0, le=1, description="Least share of a checked method's robots at their goal."
     )
-    methods: list[str] = Field(
-        ["collision_cost_profiled"], description="Methods the check holds to it."
-    )
+    methods: list[str] = Field([BEST_METHOD], description="Methods the check holds to it.")
 
 
 @dg.asset_check(asset=executed_plans, name="goal_reach")
@@ -317,9 +314,7 @@ class CarContactCheckConfig(EdgeConfig):
         le=1,
         description="Largest share of a checked method's robot-timesteps with car-car contact.",
     )
-    methods: list[str] = Field(
-        ["collision_cost_profiled"], description="Methods the check holds to it."
-    )
+    methods: list[str] = Field([BEST_METHOD], description="Methods the check holds to it.")
 
 
 @dg.asset_check(asset=executed_plans, name="car_contact")

@@ -17,6 +17,7 @@ from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.metrics import RHO_AGENT
 from mrdiff.planning import (
+    BEST_METHOD,
     METHODS,
     PlanningConfig,
     Scenario,
@@ -95,6 +96,8 @@ class GuidedPlansConfig(EdgeConfig):
     separation_clearance_scale: float = library_field(
         PlanningConfig, "separation_clearance_scale", ge=0
     )
+    place_scale: float = library_field(PlanningConfig, "place_scale", ge=0)
+    place_margin: float = library_field(PlanningConfig, "guidance.place_margin", gt=0)
     retiming_separation: float = library_field(PlanningConfig, "retiming.separation", gt=0)
     retiming_margin: float = library_field(PlanningConfig, "retiming.margin", ge=0)
     retiming_max_step: float = library_field(PlanningConfig, "retiming.max_step", gt=0)
@@ -128,10 +131,12 @@ class GuidedPlansConfig(EdgeConfig):
                 ascent_steps=self.ascent_steps,
                 clearance_margin=self.clearance_margin,
                 separation_margin=self.separation_margin,
+                place_margin=self.place_margin,
             ),
             clearance_scale=self.clearance_scale,
             separation_scale=self.separation_scale,
             separation_clearance_scale=self.separation_clearance_scale,
+            place_scale=self.place_scale,
             retiming=RetimingConfig(
                 separation=self.retiming_separation,
                 margin=self.retiming_margin,
@@ -144,7 +149,7 @@ class GuidedPlansConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="3",  # 4: the coordination methods and success repeats
+    code_version="4",  # 4: the coordination methods, success repeats and the place term
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -276,7 +281,7 @@ def summary_markdown(summary) -> str:
 
 
 @dg.asset(
-    code_version="2",  # 3: collision-free measures and success rates
+    code_version="3",  # 3: collision-free measures and success rates
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -397,7 +402,7 @@ class CollisionFreeCheckConfig(EdgeConfig):
         0.95, ge=0, le=1, description="The least share for scenarios min_success does not name."
     )
     methods: list[str] = Field(
-        ["collision_cost_profiled"],
+        [BEST_METHOD],
         min_length=1,
         description=f"Methods the check holds to it, of {METHODS}; those guided_plans did not "
         "run are skipped.",
