@@ -4,15 +4,15 @@ On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make ru
 critic must be the set critic), with the profile's settings (configs/paper.yaml's
 guided_plans). For each N of --sizes a team on a --spacing m grid crosses the paper maze from
 (-10, -10) to (10, 10) along the shared route; with --scenarios, named scenarios instead (the
-validation ones: ring convoy convoy8 convoy16; settings are chosen there). Per team and
+validation ones: ring convoy convoy8 convoy16 block16; settings are chosen there). Per team and
 method: the share of collision-free joint plans over --repeats plans from independent noise
 (one batch) with its 95 % Wilson interval, R_agent and R_obs, the share of robots that enter
 a wall, the mean path, the largest step ratio, the seconds per plan of that batch, and, with
 --alone, the seconds of one joint plan alone (the median of --runs after a warm-up).
 
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_scale.py
-     [--sizes 2 4 8 16 32 | --scenarios ring convoy convoy8 convoy16] [--methods ...]
-     [--repeats 10] [--alone] [--runs 1] [--spacing 1.2] [--seed 3]
+     [--sizes 2 4 8 16 32 | --scenarios ring convoy convoy8 convoy16 block16] [--methods ...]
+     [--repeats 10] [--alone] [--runs 1] [--spacing 1.2] [--seed 3] [--place-scale 0.003]
 """
 
 from __future__ import annotations
@@ -73,11 +73,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=1)
     parser.add_argument("--spacing", type=float, default=1.2)
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument(
+        "--place-scale", type=float, help="the place term's weight (default: the profile's)"
+    )
     args = parser.parse_args()
     with dg.DagsterInstance.get() as instance:
         model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
         critic = critic_from_state(load_latest(instance, "mappo_critic"))
     base = profile_config(args.methods)
+    if args.place_scale is not None:
+        base = dataclasses.replace(base, place_scale=args.place_scale)
     teams = (
         [load_scenario(name) for name in args.scenarios]
         if args.scenarios

@@ -283,11 +283,6 @@ class PlanningConfig:
                 f"methods {needs} use the separation cost, but separation_scale is 0: set it "
                 "positive or leave those methods out"
             )
-        if self.guidance.place_scale != 0:
-            raise ValueError(
-                f"guidance.place_scale = {self.guidance.place_scale} would be ignored: set "
-                "PlanningConfig.place_scale, the weight of that term in the methods that use it"
-            )
 
     def plans_of(self, method: str) -> int:
         """How many joint plans the method plans."""

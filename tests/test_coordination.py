@@ -1,6 +1,6 @@
 """Collision-free coordination: the segment-wise check, the Wilson interval, the separation
-cost, re-timing along paths, and each coordination method on a two-robot case where the
-baseline collides."""
+and place costs, re-timing along paths, and each coordination method on a two-robot case
+where the baseline collides."""
 
 import math
 

@@ -187,6 +187,12 @@ def test_guidance_config_errors_name_the_field():
         PlanningConfig(guidance=GuidanceConfig(clearance_scale=2.0))
     with pytest.raises(ValueError, match="guidance.separation_scale = 0.1 would be ignored"):
         PlanningConfig(guidance=GuidanceConfig(separation_scale=0.1))
+    with pytest.raises(ValueError, match="guidance.place_scale = 0.1 would be ignored"):
+        PlanningConfig(guidance=GuidanceConfig(place_scale=0.1))
+    with pytest.raises(ValueError, match="place_scale must be >= 0, got -1"):
+        PlanningConfig(place_scale=-1)
+    with pytest.raises(ValueError, match="place_margin must be positive, got 0"):
+        GuidanceConfig(place_margin=0)
     with pytest.raises(ValueError, match="success_repeats must be >= repeats"):
         PlanningConfig(repeats=10, success_repeats=5)
     with pytest.raises(ValueError, match=r"\['collision_cost'\] use the separation cost, but"):
