@@ -19,9 +19,14 @@ def _mlflow_template_db(tmp_path_factory) -> Path:
 @pytest.fixture
 def mrdiff_home(tmp_path, monkeypatch, _mlflow_template_db) -> Path:
     """``MRDIFF_HOME`` in tmp_path with a fresh MLflow sqlite store; returns the home."""
-    home = tmp_path / "mrdiff-home"
+    return fresh_home(tmp_path / "mrdiff-home", monkeypatch, _mlflow_template_db)
+
+
+def fresh_home(home: Path, monkeypatch, mlflow_template: Path) -> Path:
+    """An empty home with its own MLflow store (a copy of the template), made the current
+    one through the environment."""
     home.mkdir()
-    shutil.copy(_mlflow_template_db, home / "mlflow.db")
+    shutil.copy(mlflow_template, home / "mlflow.db")
     monkeypatch.setenv("MRDIFF_HOME", str(home))
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{home / 'mlflow.db'}")
     monkeypatch.setenv("DAGSTER_HOME", str(home / "dagster"))

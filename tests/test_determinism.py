@@ -11,13 +11,14 @@ on the thread count, so another count gives other digits (docs/decisions.md).
 import dataclasses
 import math
 import re
-import shutil
 from pathlib import Path
 from typing import Any
 
 import dagster as dg
 import pandas as pd
 import torch
+from conftest import fresh_home
+from contracts import ASSETS
 from tiny_profile import TINY_PIPELINE_OPS
 
 from pipeline import home as mrdiff_home
@@ -26,16 +27,7 @@ from pipeline.storage import VersionedIOManager, read_entry, read_record
 from pipeline.tracking import MlflowTracking
 
 # Every asset, each after its inputs.
-LINEAGE = (
-    "single_agent_policy",
-    "trajectories",
-    "diffusion_checkpoint",
-    "mappo_critic",
-    "guided_plans",
-    "metric_table",
-    "executed_plans",
-    "execution_table",
-)
+LINEAGE = tuple(ASSETS)
 # Wall-clock durations stored in a value (a column of a table, a key of a dict).
 WALL_CLOCK_FIELDS = {
     "single_agent_policy": {"wall_seconds"},
@@ -70,16 +62,6 @@ class Materialised:
     """Of the stored value file, as its ``record.json`` gives it."""
     value: Any
     metadata: dict[str, Any]
-
-
-def fresh_home(home: Path, monkeypatch, mlflow_template: Path) -> Path:
-    """An empty home with its own MLflow store, made the current one."""
-    home.mkdir()
-    shutil.copy(mlflow_template, home / "mlflow.db")
-    monkeypatch.setenv("MRDIFF_HOME", str(home))
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{home / 'mlflow.db'}")
-    monkeypatch.setenv("DAGSTER_HOME", str(home / "dagster"))
-    return home
 
 
 def materialise(ops: dict, assets: tuple[str, ...] = LINEAGE) -> dict[str, Materialised]:
