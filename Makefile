@@ -73,6 +73,7 @@ bench: install
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/ppo_reference.py
 	$(PY) benchmarks/diffusion_speed.py
+	$(PY) benchmarks/hardware_limit.py
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
