@@ -1,0 +1,71 @@
+"""Collision-free plans and what the cars make of them, per method, on named scenarios.
+
+On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make run`), with the
+profile's settings (configs/paper.yaml's guided_plans): --repeats joint plans per scenario
+and method (one batch, seed --seed), their collision-free share, and the same plans driven by
+the cars (`mrdiff.execution.execute_plans`, all cars of a joint plan in one MuJoCo world):
+car-car and car-wall contact in percent of robot-timesteps, the share of cars at their goal
+and the mean tracking error. Meant for choosing a method on the validation scenarios by what
+the cars do as well as by the plans.
+
+Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_driven.py
+     [--scenarios block16 convoy16] [--methods collision_cost_profiled guided_profiled]
+     [--repeats 10] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import dagster as dg
+from coordination_scale import profile_config
+
+from mrdiff.critic import critic_from_state
+from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.execution import execute_plans, execution_metrics
+from mrdiff.planning import METHODS, load_scenario, plan_scenario
+from pipeline.storage import load_latest
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", nargs="+", default=["block16", "convoy16"])
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=["collision_cost_profiled", "guided_profiled"],
+        choices=METHODS,
+    )
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    with dg.DagsterInstance.get() as instance:
+        model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
+        critic = critic_from_state(load_latest(instance, "mappo_critic"))
+    config = dataclasses.replace(
+        profile_config(args.methods),
+        repeats=args.repeats,
+        success_repeats=args.repeats,
+        success_methods=tuple(args.methods),
+        seed=args.seed,
+    )
+    for name in args.scenarios:
+        plans = plan_scenario(model, critic, load_scenario(name), config)
+        planned = summarise(evaluate_plans(plans)).set_index("method")
+        driven = execution_metrics(execute_plans(plans)).groupby("method").mean(numeric_only=True)
+        for method in args.methods:
+            p, d = planned.loc[method], driven.loc[method]
+            print(
+                f"{name:>9} {method:>24}: collision-free {100 * p.success:5.1f} % "
+                f"[{100 * p.success_low:.0f}, {100 * p.success_high:.0f}] of {args.repeats}; "
+                f"cars: car-car contact {d.car_contact_pct:.2f} %, car-wall "
+                f"{d.wall_contact_pct:.2f} %, at goal {d.goal_reach_pct:.0f} %, tracking "
+                f"{d.tracking_error_mean_m:.3f} m",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
