@@ -15,6 +15,7 @@ Run: .venv/bin/python benchmarks/hardware_limit.py [--threads 2]   (--quick: a s
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import os
@@ -29,7 +30,7 @@ import yaml
 from torch.utils.flop_counter import FlopCounterMode
 
 from mrdiff.critic import trajectory_value
-from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, train_step
 from mrdiff.envs.formation import FormationVecEnv
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.set_critic import SetCritic
@@ -112,24 +113,17 @@ def critic_flops(model: TrajectoryDiffusion, critic: SetCritic, n: int) -> int:
 
 
 def epoch_time(model: TrajectoryDiffusion, n_traj: int, batches: int) -> tuple[float, float]:
-    """Seconds per training step (the loop of train_diffusion, EMA included) and per epoch."""
+    """Seconds per training step (`train_step`, the step train_diffusion takes, EMA included)
+    and per epoch."""
     cfg = model.config
     optimizer = torch.optim.Adam(model.model.parameters(), lr=cfg.learning_rate)
-    ema = [p.detach().clone() for p in model.model.parameters()]
+    ema = copy.deepcopy(model.model).requires_grad_(False)
     x0 = torch.rand(cfg.batch_size, model.length, model.state_dim) * 2 - 1
     cond = torch.rand(cfg.batch_size, 4) * 2 - 1
     for step in range(batches + 2):
         if step == 2:  # the first steps pay one-off allocations
             start = time.perf_counter()
-        model.model.train()
-        loss = model.loss(x0, cond)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        with torch.no_grad():
-            for p_ema, p in zip(ema, model.model.parameters(), strict=True):
-                p_ema.lerp_(p, 1 - cfg.ema_decay)
-        loss.item()
+        train_step(model, ema, optimizer, x0, cond)
     per_step = (time.perf_counter() - start) / batches
     return per_step, per_step * -(-n_traj // cfg.batch_size)
 

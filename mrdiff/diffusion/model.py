@@ -32,7 +32,14 @@ from mrdiff.diffusion.spline import (
 )
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
-__all__ = ["DiffusionConfig", "TrajectoryDiffusion", "train_diffusion", "Guide", "from_checkpoint"]
+__all__ = [
+    "DiffusionConfig",
+    "TrajectoryDiffusion",
+    "train_diffusion",
+    "train_step",
+    "Guide",
+    "from_checkpoint",
+]
 
 Prediction = Literal["epsilon", "sample", "v"]
 Guide = Callable[[torch.Tensor, int], torch.Tensor]
@@ -447,6 +454,26 @@ def trajectory_array(
     return states, pairs
 
 
+def train_step(
+    model: TrajectoryDiffusion,
+    ema: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    x0: torch.Tensor,
+    cond: torch.Tensor,
+    generator: torch.Generator | None = None,
+) -> float:
+    """One optimiser step on the batch (x0, cond), then the EMA copy follows; the loss."""
+    model.model.train()
+    loss = model.loss(x0, cond, generator)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    with torch.no_grad():
+        for p_ema, p in zip(ema.parameters(), model.model.parameters(), strict=True):
+            p_ema.lerp_(p, 1 - model.config.ema_decay)
+    return loss.item()
+
+
 def train_diffusion(
     table: pd.DataFrame, config: DiffusionConfig, log: Callable[[int, dict], None] | None = None
 ) -> tuple[TrajectoryDiffusion, dict]:
@@ -482,17 +509,10 @@ def train_diffusion(
             total, batches = 0.0, 0
             for begin in range(0, len(order), config.batch_size):
                 mb = order[begin : begin + config.batch_size]
-                model.model.train()
-                loss = model.loss(x0[mb], cond[mb], generator)
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                with torch.no_grad():
-                    for p_ema, p in zip(ema.parameters(), model.model.parameters(), strict=True):
-                        p_ema.lerp_(p, 1 - config.ema_decay)
+                loss = train_step(model, ema, optimizer, x0[mb], cond[mb], generator)
                 step += 1
-                total, batches = total + loss.item(), batches + 1
-                log(step, {"loss": loss.item()})
+                total, batches = total + loss, batches + 1
+                log(step, {"loss": loss})
             per_epoch.append(total / batches)
             log(
                 step,
