@@ -16,17 +16,12 @@ Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_driven.py
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
-import dagster as dg
-from coordination_scale import profile_config
+from coordination_scale import batch_config, latest_models, profile_config
 
-from mrdiff.critic import critic_from_state
-from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation import evaluate_plans, summarise
 from mrdiff.execution import execute_plans, execution_metrics
 from mrdiff.planning import METHODS, load_scenario, plan_scenario
-from pipeline.storage import load_latest
 
 
 def main() -> None:
@@ -41,16 +36,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
-    with dg.DagsterInstance.get() as instance:
-        model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
-        critic = critic_from_state(load_latest(instance, "mappo_critic"))
-    config = dataclasses.replace(
-        profile_config(args.methods),
-        repeats=args.repeats,
-        success_repeats=args.repeats,
-        success_methods=tuple(args.methods),
-        seed=args.seed,
-    )
+    model, critic = latest_models()
+    config = batch_config(profile_config(args.methods), args.methods, args.repeats, args.seed)
     for name in args.scenarios:
         plans = plan_scenario(model, critic, load_scenario(name), config)
         planned = summarise(evaluate_plans(plans)).set_index("method")

@@ -49,6 +49,25 @@ def profile_config(methods: list[str]):
     return GuidedPlansConfig(**{**raw, "methods": methods}).to_library()
 
 
+def latest_models():
+    """The diffusion model and the critic of the mrdiff home's latest materialisations."""
+    with dg.DagsterInstance.get() as instance:
+        model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
+        critic = critic_from_state(load_latest(instance, "mappo_critic"))
+    return model, critic
+
+
+def batch_config(base, methods, repeats: int, seed: int):
+    """base with `repeats` plans of every method in one batch, from seed."""
+    return dataclasses.replace(
+        base,
+        repeats=repeats,
+        success_repeats=repeats,
+        success_methods=tuple(methods),
+        seed=seed,
+    )
+
+
 def one_plan_seconds(model, critic, scenario, base, method: str, args) -> float:
     """The median seconds of one joint plan alone, after a warm-up plan."""
     alone = dataclasses.replace(
@@ -77,9 +96,7 @@ def main() -> None:
         "--place-scale", type=float, help="the place term's weight (default: the profile's)"
     )
     args = parser.parse_args()
-    with dg.DagsterInstance.get() as instance:
-        model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
-        critic = critic_from_state(load_latest(instance, "mappo_critic"))
+    model, critic = latest_models()
     base = profile_config(args.methods)
     if args.place_scale is not None:
         base = dataclasses.replace(base, place_scale=args.place_scale)
@@ -90,13 +107,7 @@ def main() -> None:
     )
     rows = []
     for scenario in teams:
-        batch = dataclasses.replace(
-            base,
-            repeats=args.repeats,
-            success_repeats=args.repeats,
-            success_methods=tuple(args.methods),
-            seed=args.seed,
-        )
+        batch = batch_config(base, args.methods, args.repeats, args.seed)
         metrics = evaluate_plans(plan_scenario(model, critic, scenario, batch))
         summary = summarise(metrics).set_index("method")
         for method in args.methods:
