@@ -226,8 +226,8 @@ class PlanningConfig:
     )
     """Methods planned success_repeats times: the best method and its analytic counterparts
     (collision_cost shares collision_cost_profiled's samples); the others plan `repeats` joint
-    plans (the MAPPO-guided samplers cost 3-4x the
-    baseline's at 16 robots, docs/decisions.md)."""
+    plans (the MAPPO-guided samplers cost 3-4x the baseline's at 16 robots,
+    docs/decisions.md)."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
     terms' weights are `clearance_scale` and `separation_scale` below, applied to the
