@@ -10,12 +10,13 @@ the cars do as well as by the plans.
 
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_driven.py
      [--scenarios block16 convoy16] [--methods collision_cost_profiled guided_profiled]
-     [--repeats 10] [--seed 1]
+     [--repeats 10] [--seed 1] [--attempts 3] [--torch-threads 2] [--retiming-separation 0.7]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from coordination_scale import batch_config, latest_models, profile_config
 
@@ -35,9 +36,30 @@ def main() -> None:
     )
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--torch-threads", type=int, help="torch threads of the planner (default: the profile's)"
+    )
+    parser.add_argument(
+        "--attempts",
+        type=int,
+        help="samples per joint plan of every method until one is collision-free (default: "
+        "the profile's, for its retried methods)",
+    )
+    parser.add_argument(
+        "--retiming-separation", type=float, help="m kept in re-timing (default: the profile's)"
+    )
     args = parser.parse_args()
     model, critic = latest_models()
     config = batch_config(profile_config(args.methods), args.methods, args.repeats, args.seed)
+    if args.torch_threads is not None:
+        config = dataclasses.replace(config, torch_threads=args.torch_threads)
+    if args.attempts is not None:
+        config = dataclasses.replace(
+            config, attempts=args.attempts, retried_methods=tuple(args.methods)
+        )
+    if args.retiming_separation is not None:
+        retiming = dataclasses.replace(config.retiming, separation=args.retiming_separation)
+        config = dataclasses.replace(config, retiming=retiming)
     for name in args.scenarios:
         plans = plan_scenario(model, critic, load_scenario(name), config)
         planned = summarise(evaluate_plans(plans)).set_index("method")
@@ -46,7 +68,9 @@ def main() -> None:
             p, d = planned.loc[method], driven.loc[method]
             print(
                 f"{name:>9} {method:>24}: collision-free {100 * p.success:5.1f} % "
-                f"[{100 * p.success_low:.0f}, {100 * p.success_high:.0f}] of {args.repeats}; "
+                f"[{100 * p.success_low:.0f}, {100 * p.success_high:.0f}] of {args.repeats} "
+                f"(first sample {100 * p.first_success:.0f} %, at most "
+                f"{p.plan_seconds_max:.1f} s); "
                 f"cars: car-car contact {d.car_contact_pct:.2f} %, car-wall "
                 f"{d.wall_contact_pct:.2f} %, at goal {d.goal_reach_pct:.0f} %, tracking "
                 f"{d.tracking_error_mean_m:.3f} m",

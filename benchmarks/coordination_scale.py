@@ -13,6 +13,7 @@ a wall, the mean path, the largest step ratio, the seconds per plan of that batc
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_scale.py
      [--sizes 2 4 8 16 32 | --scenarios ring convoy convoy8 convoy16 block16] [--methods ...]
      [--repeats 10] [--alone] [--runs 1] [--spacing 1.2] [--seed 3] [--place-scale 0.003]
+     [--attempts 3]
 """
 
 from __future__ import annotations
@@ -95,9 +96,19 @@ def main() -> None:
     parser.add_argument(
         "--place-scale", type=float, help="the place term's weight (default: the profile's)"
     )
+    parser.add_argument(
+        "--attempts",
+        type=int,
+        help="samples per joint plan of every method until one is collision-free (default: "
+        "the profile's, for its retried methods)",
+    )
     args = parser.parse_args()
     model, critic = latest_models()
     base = profile_config(args.methods)
+    if args.attempts is not None:
+        base = dataclasses.replace(
+            base, attempts=args.attempts, retried_methods=tuple(args.methods)
+        )
     if args.place_scale is not None:
         base = dataclasses.replace(base, place_scale=args.place_scale)
     teams = (
@@ -117,6 +128,8 @@ def main() -> None:
                 "n": scenario.n_robots,
                 "method": method,
                 "success": float(row.success),
+                "first_success": float(row.first_success),
+                "max_plan_s": float(row.plan_seconds_max),
                 "low": float(row.success_low),
                 "high": float(row.success_high),
                 "r_agent": float(row.r_agent_mean),
@@ -132,11 +145,12 @@ def main() -> None:
             alone = f", one plan alone {r['one_plan_s']:.2f} s" if args.alone else ""
             print(
                 f"{scenario.name:>9} {method:>24}: collision-free {100 * r['success']:5.1f} % "
-                f"[{100 * r['low']:.0f}, {100 * r['high']:.0f}] of {args.repeats}, R_agent "
+                f"[{100 * r['low']:.0f}, {100 * r['high']:.0f}] of {args.repeats} (first "
+                f"sample {100 * r['first_success']:.0f} %), R_agent "
                 f"{r['r_agent']:5.1f} %, R_obs {r['r_obs']:4.2f} %, in a wall "
                 f"{r['in_wall_pct']:4.1f} %, path {r['path_m']:.1f} m, step ratio "
                 f"{r['max_step_ratio']:.1f}, {r['batch_s_per_plan']:.2f} s a plan in the "
-                f"batch{alone}",
+                f"batch (at most {r['max_plan_s']:.1f} s){alone}",
                 flush=True,
             )
     print(json.dumps(rows))

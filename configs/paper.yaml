@@ -82,6 +82,8 @@ ops:
       repeats: 10                 # the paper's paired repeats, for R_agent and R_obs
       success_repeats: 50         # the collision-free rate of success_methods is over 50 plans
       success_methods: [collision_cost, collision_cost_profiled, guided_profiled]
+      attempts: 3                 # a plan that is not collision-free is sampled again, 3 in all
+      retried_methods: [collision_cost_profiled]   # the best method (docs/decisions.md)
       guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16
       guidance_window: 0.25
       max_gradient: 0.0
@@ -109,7 +111,7 @@ ops:
     config:
       min_success: {paper: 0.95, team8: 0.95, team16: 0.9}
       default_min_success: 0.95
-      methods: [guided_profiled]
+      methods: [collision_cost_profiled]
   executed_plans:
     config:
       lookahead_min: 0.6
@@ -121,16 +123,16 @@ ops:
       nthread: 0
       gif_stride: 2
       gif_scenario: team16
-      gif_method: guided_profiled
+      gif_method: collision_cost_profiled
   executed_plans_tracking_error:   # asset check
     config:
       max_mean_error: 0.3
-      methods: [guided_profiled]
+      methods: [collision_cost_profiled]
   executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.95
-      methods: [guided_profiled]
+      methods: [collision_cost_profiled]
   executed_plans_car_contact:   # asset check
     config:
       max_share: 0.01
-      methods: [guided_profiled]
+      methods: [collision_cost_profiled]

@@ -58,6 +58,7 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
                 "max_step_m": float(steps.max()),
                 "max_step_ratio": float(ratio.max()),
                 "plan_seconds": float(first.plan_seconds.iloc[0]),
+                "attempt": int(first.attempt.iloc[0]) if "attempt" in first else 0,
             }
         )
     return pd.DataFrame(rows)
@@ -65,12 +66,17 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
 
 def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
     """Per (scenario, method): the share of collision-free joint plans over every plan
-    (`success`, in [0, 1]), its Wilson interval and the number of plans."""
+    (`success`, in [0, 1]), its Wilson interval and the number of plans; the share that the
+    first sample already made collision-free (`first_success`; below `success` only for a
+    method whose plans are sampled again), and the most seconds any one plan took."""
     rows = []
     for (scenario, method), group in metrics.groupby(["scenario", "method"]):
         hits, plans = int(group.collision_free.sum()), len(group)
         low, high = wilson_interval(hits, plans, confidence=confidence)
         row = {"scenario": scenario, "method": method, "success": hits / plans}
+        first = group.collision_free & (group.attempt == 0) if "attempt" in group else None
+        row["first_success"] = hits / plans if first is None else float(first.mean())
+        row["plan_seconds_max"] = float(group.get("plan_seconds", pd.Series([np.nan])).max())
         row["n_robots"] = int(group.n_robots.iloc[0])
         rows.append(row | {"success_low": low, "success_high": high, "plans": plans})
     return pd.DataFrame(rows)

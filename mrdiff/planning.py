@@ -16,7 +16,8 @@ repeats x N robots go through the sampler as one batch, so the cost is linear in
                     priority order (`mrdiff.coordination.retiming`); guided_profiled is
                     guided_clearance with the others' starts and goals kept clear.
 For each repeat every method starts from the same initial noise and draws the same noise at
-every step (a paired comparison).
+every step (a paired comparison). A joint plan of a retried method that is not collision-free
+is sampled again from fresh noise, a few times at most (`PlanningConfig.attempts`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import pyarrow as pa
 import torch
 import yaml
 
+from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
 from mrdiff.critic import CONTROL_PERIOD, AnyCritic
@@ -76,11 +78,13 @@ PLAN_SCHEMA = pa.schema(
     [("scenario", pa.string()), ("maze", pa.string()), ("method", pa.string())]
     + [("repeat", pa.int16()), ("agent", pa.int16()), ("t", pa.int16())]
     + [(c, pa.float32()) for c in ("x", "y", "vx", "vy", "goal_x", "goal_y", "plan_seconds")]
-    + [("paired", pa.bool_())]
+    + [("paired", pa.bool_()), ("attempt", pa.int16())]
 )
-"""guided_plans (DESIGN section 3) plus the robot's goal, the method's planning time per
-repeat (its batch's wall time / repeats), which metric_table reads, and whether the repeat
-is one of the paired repeats (the first `repeats`) the rates are summarised over."""
+"""guided_plans (DESIGN section 3) plus the robot's goal, the method's planning time of the
+repeat (its batch's wall time / repeats, plus the time of the repeat's further attempts),
+which metric_table reads, whether the repeat is one of the paired repeats (the first
+`repeats`) the rates are summarised over, and the attempt that gave the plan (0: the
+first, from the repeat's paired noise; see `PlanningConfig.attempts`)."""
 
 
 TEST_SCENARIOS = ("paper", "team8", "team16")
@@ -202,10 +206,10 @@ METHOD_SPECS: dict[str, MethodSpec] = {
 }
 assert set(METHOD_SPECS) == set(METHODS)
 
-BEST_METHOD: Method = "guided_profiled"
-"""The method the collision-free and execution checks hold to their targets: the one at
-100 % collision-free on every validation scenario (docs/decisions.md, "Collision-free joint
-plans")."""
+BEST_METHOD: Method = "collision_cost_profiled"
+"""The method the collision-free and execution checks hold to their targets: the one that
+meets the most targets on the validation scenarios, collision-free within its attempts and
+driven by the cars (docs/decisions.md, "Collision-free joint plans")."""
 
 
 @dataclass(frozen=True)
@@ -224,9 +228,9 @@ class PlanningConfig:
         "collision_cost_profiled",
         "guided_profiled",
     )
-    """Methods planned success_repeats times: the best method and its analytic counterparts
-    (collision_cost shares collision_cost_profiled's samples); the others plan `repeats` joint
-    plans (the MAPPO-guided samplers cost 3-4x the baseline's at 16 robots,
+    """Methods planned success_repeats times: the best method, collision_cost_profiled, its
+    MAPPO-guided counterpart, and collision_cost (which shares its samples); the others plan
+    `repeats` joint plans (the MAPPO-guided samplers cost 3-4x the baseline's at 16 robots,
     docs/decisions.md)."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
@@ -245,6 +249,16 @@ class PlanningConfig:
     place_scale: float = 0.003
     """Weight of the term that keeps robots off the others' starts and goals, in the methods
     that have one (chosen on `block16` and `convoy16`, docs/decisions.md)."""
+    attempts: int = 3
+    """Samples a joint plan of `retried_methods` may take: a plan that is not collision-free
+    (`mrdiff.coordination.collisions.joint_conflicts`) is sampled again from fresh noise,
+    up to this many samples in all, and the last is kept; its plan seconds count every
+    attempt (MMD scores a trial by the collision-free plan found within its time limit).
+    1: a single sample."""
+    retried_methods: tuple[Method, ...] = ("collision_cost_profiled",)
+    """Methods whose joint plans are sampled again while not collision-free: the best method
+    (the others' rates are their first sample's; at 16 robots a MAPPO-guided sample costs
+    ~7 s, and the validation ranks by both, docs/decisions.md)."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
     """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
     seed: int = 0
@@ -259,6 +273,11 @@ class PlanningConfig:
         outside = [m for m in self.success_methods if m not in METHODS]
         if outside:
             raise ValueError(f"success_methods must be of {METHODS}, got {outside}")
+        outside = [m for m in self.retried_methods if m not in METHODS]
+        if outside:
+            raise ValueError(f"retried_methods must be of {METHODS}, got {outside}")
+        if self.attempts < 1:
+            raise ValueError(f"attempts must be >= 1 (1: a single sample), got {self.attempts}")
         if self.success_repeats < self.repeats:
             raise ValueError(
                 f"success_repeats must be >= repeats ({self.repeats}): the paired repeats are "
@@ -327,9 +346,7 @@ def plan_scenario(
     counts = {m: config.plans_of(m) for m in config.methods}
     # Row by row, the initial noise and then each step's: a row's noise is the same however
     # many rows are drawn.
-    shape = (max(counts.values()) * n, 1 + model.config.n_steps, model.length, model.state_dim)
-    drawn = torch.randn(shape, generator=torch.Generator().manual_seed(config.seed))
-    noise, step_noise = drawn[:, 0], drawn[:, 1:].transpose(0, 1)
+    noise, step_noise = _noise(model, max(counts.values()) * n, config.seed)
     # A sampler and guide shared by several methods runs once, for the most plans any needs.
     needed: dict[tuple, int] = {}
     for method in config.methods:
@@ -367,13 +384,77 @@ def plan_scenario(
                 begin = time.perf_counter()
                 plans = _retimed(plans, n, dataclasses.replace(config.retiming, kind=spec.retiming))
                 seconds += (time.perf_counter() - begin) / repeats
+            seconds, attempt = np.full(repeats, seconds), np.zeros(repeats, dtype=np.int16)
+            if method in config.retried_methods:
+                retry = _Retry(model, critic, scenario, maze, method, config)
+                plans, attempt, seconds = retry(plans, attempt, seconds)
             goals = np.tile(scenario.goals(), (repeats, 1))
-            frames.append(_plan_frame(scenario, method, plans, goals, seconds, config))
+            frames.append(_plan_frame(scenario, method, plans, goals, seconds, attempt, config))
             if progress is not None:
-                progress(method, seconds)
+                progress(method, float(seconds.mean()))
     finally:
         torch.set_num_threads(threads)
     return pd.concat(frames, ignore_index=True)
+
+
+def _noise(model: TrajectoryDiffusion, rows: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The initial noise [rows, ...] and each step's [T, rows, ...]. Drawn row by row, the
+    initial noise and then each step's: a row's noise is the same however many are drawn."""
+    shape = (rows, 1 + model.config.n_steps, model.length, model.state_dim)
+    drawn = torch.randn(shape, generator=torch.Generator().manual_seed(seed))
+    return drawn[:, 0], drawn[:, 1:].transpose(0, 1)
+
+
+@dataclass
+class _Retry:
+    """Samples again, from fresh noise, the joint plans of a method that are not
+    collision-free, up to `config.attempts` samples per plan."""
+
+    model: TrajectoryDiffusion
+    critic: AnyCritic | None
+    scenario: Scenario
+    maze: Maze
+    method: str
+    config: PlanningConfig
+
+    def __call__(self, plans: np.ndarray, attempt: np.ndarray, seconds: np.ndarray):
+        n, plans = self.scenario.n_robots, plans.copy()
+        spec = METHOD_SPECS[self.method]
+        for number in range(1, self.config.attempts):
+            failing = [r for r in range(len(attempt)) if not self._collision_free(plans, r)]
+            if not failing:
+                break
+            begin = time.perf_counter()
+            # Attempt k's noise has its own seed, derived from (seed, k) (torch's generator
+            # reads only a seed's low 32 bits, so an offset above them would repeat it).
+            seed = int(np.random.SeedSequence([self.config.seed, number]).generate_state(1)[0])
+            noise, step_noise = _noise(self.model, (failing[-1] + 1) * n, seed)
+            rows = np.concatenate([np.arange(r * n, (r + 1) * n) for r in failing])
+            fresh = _sample(
+                self.model,
+                self.critic,
+                self.scenario,
+                self.maze,
+                self.method,
+                self.config,
+                noise[rows],
+                step_noise[:, rows],
+            ).numpy()
+            if spec.retiming is not None:
+                retiming = dataclasses.replace(self.config.retiming, kind=spec.retiming)
+                fresh = _retimed(fresh, n, retiming)
+            share = (time.perf_counter() - begin) / len(failing)
+            for k, r in enumerate(failing):
+                if np.isfinite(fresh[k * n : (k + 1) * n]).all():
+                    plans[r * n : (r + 1) * n] = fresh[k * n : (k + 1) * n]
+                    attempt[r] = number
+                seconds[r] += share
+        return plans, attempt, seconds
+
+    def _collision_free(self, plans: np.ndarray, repeat: int) -> bool:
+        n = self.scenario.n_robots
+        positions = plans[repeat * n : (repeat + 1) * n, :, :2]
+        return bool(joint_conflicts(positions, self.maze)["collision_free"])
 
 
 def _sample_key(method: str, config: PlanningConfig) -> tuple:
@@ -426,8 +507,9 @@ def _retimed(plans: np.ndarray, n: int, config: RetimingConfig) -> np.ndarray:
 
 
 def _plan_frame(
-    scenario: Scenario, method: str, plans, goals, seconds: float, config: PlanningConfig
+    scenario: Scenario, method: str, plans, goals, seconds, attempt, config: PlanningConfig
 ) -> pd.DataFrame:
+    """PLAN_SCHEMA rows of a method's plans [R * N, H, state]; seconds and attempt [R]."""
     batch, horizon, _ = plans.shape
     n = scenario.n_robots
     repeat = np.repeat(np.arange(batch) // n, horizon).astype(np.int16)
@@ -447,8 +529,9 @@ def _plan_frame(
             "vy": velocity[:, 1],
             "goal_x": np.repeat(goals[:, 0], horizon),
             "goal_y": np.repeat(goals[:, 1], horizon),
-            "plan_seconds": seconds,
+            "plan_seconds": np.asarray(seconds)[repeat],
             "paired": repeat < config.repeats,
+            "attempt": np.asarray(attempt)[repeat],
         }
     )
     return pa.Table.from_pandas(frame, schema=PLAN_SCHEMA, preserve_index=False).to_pandas()

@@ -5,6 +5,7 @@ where the baseline collides."""
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -13,7 +14,7 @@ from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
 from mrdiff.coordination.separation import place_cost, separation_cost
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
-from mrdiff.evaluation import evaluate_plans, joint_positions, summarise
+from mrdiff.evaluation import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze
 from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
@@ -266,6 +267,7 @@ def test_every_method_plans_through_plan_scenario_and_the_retimed_keep_their_pat
         success_repeats=3,
         success_methods=methods,
         separation_scale=0.01,
+        attempts=1,  # each plan from its repeat's own noise, so the sources compare
     )
     plans = plan_scenario(_tiny_model(), None, scenario, config, maze=OPEN)
     assert set(plans.method) == set(methods)
@@ -302,3 +304,47 @@ def test_a_repeat_is_the_same_plan_however_many_repeats_share_its_batch():
         return table[table.repeat < 2][["x", "y"]].to_numpy()
 
     np.testing.assert_array_equal(baseline(2), baseline(5))
+
+
+def test_a_plan_that_is_not_collision_free_is_sampled_again_and_the_rest_stay():
+    # The untrained tiny model's plans wander: some of the pair's joint plans collide.
+    scenario = Scenario("pair", start=(-5.0, 0.0), goal=(5.0, 0.0), offsets=((0, 0.3), (0, -0.3)))
+    model = _tiny_model()
+
+    def baseline(attempts: int) -> pd.DataFrame:
+        config = PlanningConfig(
+            methods=("baseline",),
+            repeats=8,
+            success_repeats=8,
+            success_methods=("baseline",),
+            attempts=attempts,
+            retried_methods=("baseline",),
+        )
+        plans = plan_scenario(model, None, scenario, config, maze=OPEN)
+        metrics = evaluate_plans(plans).sort_values("repeat", ignore_index=True)
+        joint = joint_positions(plans)  # evaluate_plans measures in the scenario's maze
+        free = [joint_conflicts(joint[("pair", "baseline", r)], OPEN) for r in metrics.repeat]
+        return metrics.assign(collision_free=[f["collision_free"] for f in free])
+
+    once, thrice = baseline(1), baseline(3)
+    again = thrice.attempt > 0
+    assert (once.attempt == 0).all()
+    assert (again == ~once.collision_free).all()  # exactly the colliding plans were redone
+    assert thrice.collision_free[again].any()  # and a fresh sample freed some of them
+    # A plan is kept from its last attempt: collision-free, or the third sample.
+    assert (thrice.collision_free | (thrice.attempt == 2)).all()
+    keep = ["r_agent", "min_separation_m", "path_length_m"]
+    pd.testing.assert_frame_equal(thrice[~again][keep], once[~again][keep])
+    assert (thrice.plan_seconds[again] > thrice.plan_seconds[~again].max()).all()
+    rates = success_rates(thrice).iloc[0]
+    assert rates.first_success == pytest.approx(once.collision_free.mean())
+    assert rates.success == pytest.approx(thrice.collision_free.mean())
+    assert rates.success > rates.first_success
+    assert rates.plan_seconds_max == thrice.plan_seconds.max()
+
+
+def test_attempt_config_errors_name_the_value():
+    with pytest.raises(ValueError, match=r"attempts must be >= 1 \(1: a single sample\), got 0"):
+        PlanningConfig(attempts=0)
+    with pytest.raises(ValueError, match=r"retried_methods must be of .*got \['greedy'\]"):
+        PlanningConfig(retried_methods=("greedy",))

@@ -98,7 +98,7 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     logged = {a.path for a in client.list_artifacts(run_id, "figures")}
     gif = meta["gif_artifact"].value
     assert {"figures/executed_paper.png", "figures/executed_team16.png", gif} <= logged
-    assert gif == "figures/execution_team16_guided_profiled_r0.gif"  # the profile's
+    assert gif == "figures/execution_team16_collision_cost_profiled_r0.gif"  # the profile's
     with open(meta["gif"].value, "rb") as f:
         assert f.read(6) == b"GIF89a"
     assert "data:image/png;base64," in meta["figure_executed_paper"].value

@@ -124,8 +124,8 @@ def test_the_collision_free_check_holds_each_scenario_to_its_share():
     from pipeline.assets.planning import CollisionFreeCheckConfig, collision_free_plans
 
     # paper: 19 of 20 plans free (95 %); team16: 9 of 10 (90 %); baseline never free.
-    rows = [("paper", "guided_profiled", r, r != 0, 4) for r in range(20)]
-    rows += [("team16", "guided_profiled", r, r != 0, 16) for r in range(10)]
+    rows = [("paper", "collision_cost_profiled", r, r != 0, 4) for r in range(20)]
+    rows += [("team16", "collision_cost_profiled", r, r != 0, 16) for r in range(10)]
     rows += [("paper", "baseline", r, False, 4) for r in range(10)]
     table = pd.DataFrame(
         rows, columns=["scenario", "method", "repeat", "collision_free", "n_robots"]
@@ -133,7 +133,7 @@ def test_the_collision_free_check_holds_each_scenario_to_its_share():
     passed = collision_free_plans(CollisionFreeCheckConfig(), table)
     assert passed.passed  # paper 0.95 >= 0.95, team16 0.9 >= 0.9; the baseline is reported
     assert passed.metadata["success"].value["paper.baseline"] == 0.0
-    low, high = passed.metadata["wilson95"].value["paper.guided_profiled"]
+    low, high = passed.metadata["wilson95"].value["paper.collision_cost_profiled"]
     assert low < 0.95 < high
     strict = CollisionFreeCheckConfig(min_success={"paper": 0.95, "team16": 0.95})
     assert not collision_free_plans(strict, table).passed

@@ -29,14 +29,22 @@ TINY_OPS = {
 TINY_PIPELINE_OPS = {
     **TINY_OPS,
     "single_agent_policy_held_out_success": {"config": {"min_success": 0.0}},
-    # The paper's three methods and the best coordination method (every method's planning is
-    # tested in tests/test_coordination.py); untrained plans wander: no re-timing restarts.
+    # The paper's three methods, the best coordination method and its MAPPO counterpart
+    # (every method's planning is tested in tests/test_coordination.py); untrained plans
+    # wander: no re-timing restarts.
     "guided_plans": {
         "config": {
-            "methods": ["baseline", "guided", "guided_clearance", "guided_profiled"],
+            "methods": [
+                "baseline",
+                "guided",
+                "guided_clearance",
+                "collision_cost_profiled",
+                "guided_profiled",
+            ],
             "repeats": 2,
             "success_repeats": 2,
             "retiming_restarts": 0,
+            "attempts": 2,  # one more sample of a plan that is not collision-free
         }
     },
     "metric_table_guidance_reduces_interference": {

@@ -112,17 +112,18 @@ def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
 
 def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndarray:
     """[H - 1, M]: grid point m [M, 2] is within `radius` of some fixed robot's step
-    t -> t + 1 (fixed [K, H, 2]). Only the grid points a k-d tree finds near each step's
-    midpoint are measured exactly (point to segment)."""
+    t -> t + 1 (fixed [K, H, 2]). Only the pairs of a grid point and a step whose midpoint
+    two k-d trees find within radius + the longest half step are measured exactly (point to
+    segment): a point within `radius` of a step is that near its midpoint."""
     a, b = fixed[:, :-1].reshape(-1, 2), fixed[:, 1:].reshape(-1, 2)  # [K * (H - 1), 2]
-    half = np.linalg.norm(b - a, axis=-1) / 2
-    found = cKDTree(points).query_ball_point((a + b) / 2, radius + half)
-    counts = np.fromiter((len(f) for f in found), dtype=int, count=len(found))
+    reach = radius + np.linalg.norm(b - a, axis=-1).max() / 2
+    pairs = cKDTree((a + b) / 2).sparse_distance_matrix(
+        cKDTree(points), reach, output_type="ndarray"
+    )
     near = np.zeros((fixed.shape[1] - 1, len(points)), dtype=bool)
-    if not counts.any():
+    if not len(pairs):
         return near
-    step = np.repeat(np.arange(len(found)), counts)
-    point = np.concatenate([np.asarray(f, dtype=int) for f in found if f])
+    step, point = pairs["i"].astype(int), pairs["j"].astype(int)
     ab, ap = (b - a)[step], points[point] - a[step]
     squared = (ab**2).sum(-1)
     along = np.clip((ap * ab).sum(-1) / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
@@ -153,11 +154,12 @@ def _profile_timing(
     cost[0] = 0.0 if not blocked[0, 0] else np.inf
     came = np.zeros((horizon, len(grid)), dtype=np.int16)
     padded = np.full(len(grid) + width, np.inf)
+    # options[m, k] = cost of arriving at m with a step of k = width - j grid points: a view
+    # of padded, so it follows each t's costs.
+    options = sliding_window_view(padded, width + 1)  # [M, width + 1]
     every = np.arange(len(grid))
     for t in range(1, horizon):
-        # options[m, k] = cost of arriving at m with a step of k = width - j grid points.
         padded[width:] = cost
-        options = sliding_window_view(padded, width + 1)  # [M, width + 1], k = width - j
         best = options.argmin(axis=1)
         came[t] = width - best
         cost = options[every, best] + lag[t]

@@ -469,8 +469,9 @@ def train_step(
     loss.backward()
     optimizer.step()
     with torch.no_grad():
-        for p_ema, p in zip(ema.parameters(), model.model.parameters(), strict=True):
-            p_ema.lerp_(p, 1 - model.config.ema_decay)
+        # One call over every tensor of the network (the same numbers as a loop of lerp_).
+        averaged, current = list(ema.parameters()), list(model.model.parameters())
+        torch._foreach_lerp_(averaged, current, 1 - model.config.ema_decay)
     return loss.item()
 
 
@@ -501,7 +502,11 @@ def train_diffusion(
         ema = copy.deepcopy(model.model).requires_grad_(False)
         x0, goals = model.normalise(data), torch.tensor(pairs)
         cond = model.condition(goals[:, :2], goals[:, 2:])
-        optimizer = torch.optim.Adam(model.model.parameters(), lr=config.learning_rate)
+        # foreach: one multi-tensor update per step (CPU's default is a loop over tensors);
+        # the same weights to the bit, 3-4 % of a step faster (docs/decisions.md).
+        optimizer = torch.optim.Adam(
+            model.model.parameters(), lr=config.learning_rate, foreach=True
+        )
         generator = torch.Generator().manual_seed(config.seed)
         step, per_epoch, start = 0, [], time.perf_counter()
         for epoch in range(config.epochs):

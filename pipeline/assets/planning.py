@@ -78,6 +78,8 @@ class GuidedPlansConfig(EdgeConfig):
     repeats: int = library_field(PlanningConfig, "repeats", ge=1)
     success_repeats: int = library_field(PlanningConfig, "success_repeats", ge=1)
     success_methods: list[str] = library_field(PlanningConfig, "success_methods")
+    attempts: int = library_field(PlanningConfig, "attempts", ge=1)
+    retried_methods: list[str] = library_field(PlanningConfig, "retried_methods")
     guidance_scale: float = library_field(PlanningConfig, "guidance.scale", ge=0)
     guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
     max_gradient: float = library_field(
@@ -107,7 +109,7 @@ class GuidedPlansConfig(EdgeConfig):
         PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
     )
 
-    @pydantic.field_validator("methods", "success_methods")
+    @pydantic.field_validator("methods", "success_methods", "retried_methods")
     @classmethod
     def _known_methods(cls, methods: list[str]) -> list[str]:
         return known_methods(methods)
@@ -123,6 +125,8 @@ class GuidedPlansConfig(EdgeConfig):
             repeats=self.repeats,
             success_repeats=self.success_repeats,
             success_methods=tuple(self.success_methods),
+            attempts=self.attempts,
+            retried_methods=tuple(self.retried_methods),
             guidance=GuidanceConfig(
                 scale=self.guidance_scale,
                 window=self.guidance_window,
@@ -149,7 +153,7 @@ class GuidedPlansConfig(EdgeConfig):
 
 
 @dg.asset(
-    code_version="4",  # 4: the coordination methods, success repeats and the place term
+    code_version="5",  # 5: plans that are not collision-free sampled again (attempts)
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -258,10 +262,10 @@ def summary_markdown(summary) -> str:
     """The mean +- std per scenario and method, with the delta to the scenario's baseline,
     its 95 % paired bootstrap interval and signed-rank p-value."""
     lines = [
-        "| scenario | method | collision-free % [95 % Wilson] | R_agent % | delta | 95 % CI, p "
-        "| relative | R_obs % | delta | 95 % CI, p | goal error m | min separation m | path m "
-        "| largest step m, ratio | plan s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | method | collision-free % [95 % Wilson] | first sample % | R_agent % "
+        "| delta | 95 % CI, p | relative | R_obs % | delta | 95 % CI, p | goal error m "
+        "| min separation m | path m | largest step m, ratio | plan s (most) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
         success = (
@@ -269,19 +273,20 @@ def summary_markdown(summary) -> str:
             f"{100 * row.success_high:.0f}] of {row.plans}"
         )
         lines.append(
-            f"| {row.scenario} | {row.method} | {success} "
+            f"| {row.scenario} | {row.method} | {success} | {100 * row.first_success:.0f} "
             f"| {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
             f"| {row.r_agent_delta:+.1f} | {_paired(row, 'r_agent')} | {row.r_agent_relative:+.0%} "
             f"| {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
             f"| {row.r_obs_delta:+.1f} | {_paired(row, 'r_obs')} | {row.goal_error_m_mean:.1e} "
             f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
-            f"| {row.max_step_m:.2f}, {row.max_step_ratio:.1f} | {row.plan_seconds_mean:.1f} |"
+            f"| {row.max_step_m:.2f}, {row.max_step_ratio:.1f} "
+            f"| {row.plan_seconds_mean:.1f} ({row.plan_seconds_max:.1f}) |"
         )
     return "\n".join(lines)
 
 
 @dg.asset(
-    code_version="3",  # 3: collision-free measures and success rates
+    code_version="4",  # 4: the first sample's success and the longest plan
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -433,6 +438,9 @@ def collision_free_plans(config: CollisionFreeCheckConfig, metric_table) -> dg.A
         passed=bool(len(checked)) and bool((checked.success >= needed).all()),
         metadata={
             "success": {f"{r.scenario}.{r.method}": float(r.success) for r in rates.itertuples()},
+            "first_sample_success": {
+                f"{r.scenario}.{r.method}": float(r.first_success) for r in rates.itertuples()
+            },
             "wilson95": {
                 f"{r.scenario}.{r.method}": [float(r.success_low), float(r.success_high)]
                 for r in rates.itertuples()
