@@ -9,7 +9,7 @@ export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
 export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
 MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}
 
-.PHONY: install test lint run smoke rerun-stale sweep ui bench
+.PHONY: install test lint run smoke rerun-stale sweep seed-study ui bench
 
 # The CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -58,6 +58,13 @@ rerun-stale: install
 sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.sweeps
+
+# The seed study (pipeline/seed_study.py): SEEDS retrained and planned, one run per seed on a
+# dask cluster (2 local workers, or $MRDIFF_DASK_SCHEDULER), then seed_study/summary.
+SEEDS ?= 0,1,2,3,4
+seed-study: install
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	$(PY) -m pipeline.seed_study --seeds $(SEEDS) -c $(PROFILE)
 
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state;
 # once both answer, pipeline.ui prints the asset graph's and the runs table's direct URLs.

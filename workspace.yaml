@@ -1,3 +1,4 @@
 load_from:
   - python_module: pipeline
   - python_module: pipeline.sweeps
+  - python_module: pipeline.seed_study

@@ -359,3 +359,48 @@ def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
     fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def plot_seed_study(rows, summary, *, title: str) -> Figure:
+    """One scenario over training seeds: per method, one point per seed and the mean with
+    its interval, for R_agent, R_obs, the drop against the baseline and the collision-free
+    rate; ``rows`` from `seed_rows`, ``summary`` from `over_seeds`."""
+    panels = (
+        ("r_agent", "R_agent (%)"),
+        ("r_obs", "R_obs (%)"),
+        ("r_agent_delta", "R_agent - baseline (points)"),
+        ("success_pct", "collision-free plans (%)"),
+    )
+    fig = Figure(figsize=(12, 3.8), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(panels))
+    methods = list(summary["method"])
+    seeds = sorted(rows["seed"].unique())
+    offsets = np.linspace(-0.25, 0.25, len(seeds)) if len(seeds) > 1 else np.zeros(1)
+    for ax, (name, label) in zip(axes, panels, strict=True):
+        for m, method in enumerate(methods):
+            mine = rows[rows.method == method].set_index("seed")
+            for s, seed in enumerate(seeds):
+                if seed in mine.index:
+                    ax.plot(m + offsets[s], mine.loc[seed, name], "o", color=f"C{s}", ms=4)
+            mean = summary.iloc[m]
+            spread = [
+                [mean[f"{name}_mean"] - mean[f"{name}_ci_low"]],
+                [mean[f"{name}_ci_high"] - mean[f"{name}_mean"]],
+            ]
+            ax.errorbar(
+                m + 0.4, mean[f"{name}_mean"], yerr=spread, fmt="D", color="black", capsize=4, ms=5
+            )
+        ax.set_xticks(range(len(methods)), methods)
+        ax.tick_params(axis="x", labelrotation=20, labelsize=7)
+        ax.set_ylabel(label)
+        ax.grid(axis="y", alpha=0.3)
+    axes[2].axhline(0, color="black", lw=0.8)
+    axes[3].set_ylim(-3, 103)
+    for s, seed in enumerate(seeds):
+        axes[0].plot([], [], "o", color=f"C{s}", label=f"seed {seed}")
+    axes[0].errorbar([], [], yerr=[], fmt="D", color="black", label="mean, 95 % t interval")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

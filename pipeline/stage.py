@@ -23,7 +23,15 @@ import dagster as dg
 
 from pipeline.lineage import InputDataset, source_tags
 from pipeline.progress import STAGES, Heartbeat, Measure, Progress
-from pipeline.storage import StoreError, Versioned, VersionedIOManager, read_record, write_entry
+from pipeline.storage import (
+    StoreError,
+    Versioned,
+    VersionedIOManager,
+    latest_materialization,
+    read_record,
+    upstream_dependency,
+    write_entry,
+)
 from pipeline.tracking import MlflowTracking
 
 Log = Callable[[int, Mapping[str, float]], None]
@@ -106,14 +114,21 @@ def cache_key(
 
 
 def upstream_versions(context: dg.AssetExecutionContext) -> dict[str, UpstreamVersion]:
-    """Data version and source MLflow run of each upstream's latest materialisation."""
+    """Data version and source MLflow run of each upstream's latest materialisation (in
+    this partition, for an upstream partitioned like the asset)."""
     spec = context.assets_def.specs_by_key[context.asset_key]
     out: dict[str, UpstreamVersion] = {}
     for dep in sorted(spec.deps, key=lambda d: d.asset_key.to_user_string()):
         name = dep.asset_key.to_user_string()
-        event = context.instance.get_latest_materialization_event(dep.asset_key)
+        partitions = _partitions_apart(context, dep.asset_key)
+        if partitions is not None:
+            out[name] = _every_partition_version(context, dep.asset_key, partitions)
+            continue
+        _, partition = upstream_dependency(context, dep.asset_key)
+        event = latest_materialization(context.instance, dep.asset_key, partition)
         if event is None or event.asset_materialization is None:
-            raise StoreError(f"upstream asset {name!r} has never been materialised")
+            shown = name + (f"[{partition}]" if partition is not None else "")
+            raise StoreError(f"upstream asset {shown!r} has never been materialised")
         mat = event.asset_materialization
         # An upstream without a data version still changes the key at each materialisation.
         # (An EventLogEntry has no storage_id; its run and time identify the event.)
@@ -126,6 +141,33 @@ def upstream_versions(context: dg.AssetExecutionContext) -> dict[str, UpstreamVe
             version, run.value if run is not None else None, path.value if path else None
         )
     return out
+
+
+def _partitions_apart(
+    context: dg.AssetExecutionContext, key: dg.AssetKey
+) -> dg.PartitionsDefinition | None:
+    """The upstream's partitions when they are not the asset's own (a summary over them)."""
+    layer = context.job_def.asset_layer
+    theirs = layer.get(key).partitions_def if layer.has(key) else None
+    return theirs if theirs is not None and theirs != context.assets_def.partitions_def else None
+
+
+def _every_partition_version(
+    context: dg.AssetExecutionContext, key: dg.AssetKey, partitions: dg.PartitionsDefinition
+) -> UpstreamVersion:
+    """One version over every materialised partition of an upstream: which partition
+    happened to finish last must not change a summary's cache key."""
+    versions = {}
+    for partition in partitions.get_partition_keys(dynamic_partitions_store=context.instance):
+        event = latest_materialization(context.instance, key, partition)
+        if event is not None and event.asset_materialization is not None:
+            versions[partition] = (event.asset_materialization.tags or {}).get(
+                "dagster/data_version", f"event-{event.run_id}-{event.timestamp}"
+            )
+    if not versions:
+        raise StoreError(f"upstream asset {key.to_user_string()!r} has no materialised partition")
+    digest = hashlib.sha256(json.dumps(versions, sort_keys=True).encode()).hexdigest()
+    return UpstreamVersion(f"partitions-{digest}", None)
 
 
 def input_datasets(upstream: Mapping[str, UpstreamVersion]) -> list[InputDataset]:
@@ -240,7 +282,12 @@ def materialize(
     ) as run:
         context.log.info(f"cache miss {key[:12]}; MLflow run {run.url}")
         reporter = Progress(
-            asset, progress or STAGES.get(asset), params, say=context.log.info, record=run.log
+            asset,
+            # A prefixed copy of a stage (seed_study/diffusion_checkpoint) measures like it.
+            progress or STAGES.get(asset) or STAGES.get(context.asset_key.path[-1]),
+            params,
+            say=context.log.info,
+            record=run.log,
         )
         with Heartbeat(reporter, reporter.every_s):
             result = compute(reporter)

@@ -180,11 +180,26 @@ def read_entry(version_dir: Path, *, asset: str, expected_version: str | None = 
         raise StoreError(f"asset {asset!r}: cannot load stored value file {path}: {exc}") from exc
 
 
-def load_latest(instance: dg.DagsterInstance, asset_key: dg.AssetKey | str) -> Any:
-    """The value the asset's latest materialisation points to (its ``path`` metadata)."""
+def latest_materialization(
+    instance: dg.DagsterInstance, asset_key: dg.AssetKey, partition: str | None = None
+) -> dg.EventLogEntry | None:
+    """The asset's latest materialisation event, of ``partition`` when one is given."""
+    if partition is None:
+        return instance.get_latest_materialization_event(asset_key)
+    records = instance.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=asset_key, asset_partitions=[partition]), limit=1
+    ).records
+    return records[0].event_log_entry if records else None
+
+
+def load_latest(
+    instance: dg.DagsterInstance, asset_key: dg.AssetKey | str, partition: str | None = None
+) -> Any:
+    """The value the asset's latest materialisation (of ``partition``, when given) points to
+    (its ``path`` metadata)."""
     key = dg.AssetKey.from_user_string(asset_key) if isinstance(asset_key, str) else asset_key
-    name = key.to_user_string()
-    event = instance.get_latest_materialization_event(key)
+    name = key.to_user_string() + (f"[{partition}]" if partition is not None else "")
+    event = latest_materialization(instance, key, partition)
     if event is None or event.asset_materialization is None:
         raise StoreError(f"asset {name!r} has never been materialised in this Dagster instance")
     mat = event.asset_materialization
@@ -199,10 +214,34 @@ def load_latest(instance: dg.DagsterInstance, asset_key: dg.AssetKey | str) -> A
         ) from exc.__cause__  # one message, still chained to the torch/pyarrow error if any
 
 
+def upstream_dependency(
+    context: dg.AssetExecutionContext, asset_key: dg.AssetKey | str
+) -> tuple[dg.AssetKey, str | None]:
+    """The dependency of the current asset that ``asset_key`` names, and its partition to read.
+
+    A name matches a dependency's whole key or, failing that, its last part: a stage body
+    shared by a prefixed copy of the stage (``seed_study/guided_plans``) loads its input
+    ``diffusion_checkpoint`` from its own prefixed dependency. A dependency partitioned like
+    the current asset is read in the current partition; any other one at its latest.
+    """
+    key = dg.AssetKey.from_user_string(asset_key) if isinstance(asset_key, str) else asset_key
+    spec = context.assets_def.specs_by_key[context.asset_key]
+    deps = [dep.asset_key for dep in spec.deps]
+    if key not in deps:
+        same_name = [dep for dep in deps if dep.path[-1] == key.path[-1]]
+        if len(same_name) == 1:
+            key = same_name[0]
+    if not context.has_partition_key or key not in deps:
+        return key, None
+    dep_partitions = context.job_def.asset_layer.get(key).partitions_def
+    own = context.assets_def.partitions_def
+    return key, (context.partition_key if dep_partitions == own else None)
+
+
 def load_upstream(context: dg.AssetExecutionContext, asset_key: dg.AssetKey | str) -> Any:
     """Load an upstream declared with ``deps=[...]`` only when needed (inside ``compute``),
     so a cache hit never reads a large input."""
-    return load_latest(context.instance, asset_key)
+    return load_latest(context.instance, *upstream_dependency(context, asset_key))
 
 
 class VersionedIOManager(dg.ConfigurableIOManager):

@@ -7,10 +7,12 @@ from pipeline.definitions import defs
 
 
 def test_code_locations_load():
+    from pipeline.seed_study import defs as seed_study_defs
     from pipeline.sweeps import defs as sweep_defs
 
     dg.Definitions.validate_loadable(defs)
     dg.Definitions.validate_loadable(sweep_defs)
+    dg.Definitions.validate_loadable(seed_study_defs)
 
 
 def test_library_imports_neither_orchestrator_nor_tracker():
@@ -25,14 +27,15 @@ def test_library_imports_neither_orchestrator_nor_tracker():
 
 
 def test_every_asset_says_what_it_is_who_owns_it_and_what_it_is_made_of():
+    from pipeline.seed_study import defs as seed_study_defs
     from pipeline.sweeps import defs as sweep_defs
 
-    for location in (defs, sweep_defs):
+    for location in (defs, sweep_defs, seed_study_defs):
         graph = location.resolve_asset_graph()
         for key in graph.get_all_asset_keys():
             node = graph.get(key)
             if not node.is_materializable:
-                continue  # the sweeps location's references to the main assets
+                continue  # the other locations' references to the main assets
             name = key.to_user_string()
             assert node.description and len(node.description) > 40, name
             assert node.owners == ["team:mrdiff"], name

@@ -1,0 +1,146 @@
+"""The seed-study code location (`-m pipeline.seed_study`) and its driver.
+
+The seed study's partitions retrain models, so they live in their own location, like the
+lambda sweep: `make run`'s `--select '*'` of the main location never reaches them. Its steps
+run on a dask.distributed cluster (pipeline/seed_cluster.py); the instance, the store and
+MLflow are the main location's.
+
+`python -m pipeline.seed_study --seeds 0,1 -c configs/smoke.yaml` takes the profile's
+settings of diffusion_checkpoint, mappo_critic and guided_plans, materialises the shared
+upstream (`+trajectories`, a cache hit when it is there), registers the seeds as partitions,
+starts a local cluster of `--workers` single-threaded workers (or uses `--scheduler`),
+launches one Dagster run per seed at once, then the summary. From the UI: add partitions to
+`training_seed` and launch a backfill of the `seed_study` group with $MRDIFF_DASK_SCHEDULER
+set for the webserver (the run config of `--print-config` in the launchpad).
+"""
+
+import argparse
+import contextlib
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import dagster as dg
+import yaml
+
+from pipeline.assets.seed_study import (
+    PREFIX,
+    SEED_ASSETS,
+    SEEDS,
+    UPSTREAM,
+    seed_study_summary,
+)
+from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster, seed_study_executor
+from pipeline.storage import VersionedIOManager
+from pipeline.tracking import MlflowTracking
+
+defs = dg.Definitions(
+    assets=[*UPSTREAM, *SEED_ASSETS, seed_study_summary],
+    resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
+    executor=seed_study_executor,
+)
+
+DAGSTER = str(Path(sys.executable).with_name("dagster"))
+# Profile ops the seed study takes over: its stages under the seed_study/ prefix.
+PROFILE_OPS = ("diffusion_checkpoint", "mappo_critic", "guided_plans")
+PARTITIONED = ",".join(a.key.to_user_string() for a in SEED_ASSETS)
+
+
+def study_run_config(profile: dict) -> dict:
+    """The seed study's run config from a profile's (configs/smoke.yaml): the profile's
+    settings of each retrained stage, under the op name of its seed-study copy."""
+    ops = profile.get("ops", {})
+    return {"ops": {f"{PREFIX}__{op}": ops[op] for op in PROFILE_OPS if op in ops}}
+
+
+def materialize_command(location: str, select: str, config: str, partition: str | None = None):
+    command = [DAGSTER, "asset", "materialize", "-m", location, "--select", select, "-c", config]
+    return command + (["--partition", partition] if partition is not None else [])
+
+
+def run_seeds(seeds: list[str], config: str) -> dict[str, int]:
+    """One `dagster asset materialize` run per seed, all at once; their steps queue on the
+    cluster. Returns seed -> exit status."""
+    running = {}
+    for seed in seeds:
+        print(f"seed_study[{seed}]: started", flush=True)
+        command = materialize_command("pipeline.seed_study", PARTITIONED, config, seed)
+        running[seed] = subprocess.Popen(command, env=os.environ)
+    status = {}
+    for seed, process in running.items():
+        status[seed] = process.wait()
+        print(f"seed_study[{seed}]: exit {status[seed]}", flush=True)
+    return status
+
+
+def study(seeds: list[str], profile_path: str, *, upstream: bool = True) -> int:
+    """Materialise the seeds' partitions and the summary; the cluster is $MRDIFF_DASK_SCHEDULER."""
+    profile = yaml.safe_load(Path(profile_path).read_text()) or {}
+    with tempfile.TemporaryDirectory(prefix="mrdiff-seed-study-") as tmp:
+        config = Path(tmp) / "seed_study.yaml"
+        config.write_text(yaml.safe_dump(study_run_config(profile), sort_keys=False))
+        if upstream:  # the main location's trajectories, with the profile's settings
+            print("upstream: +trajectories of the main location", flush=True)
+            shared = materialize_command("pipeline", "+trajectories", profile_path)
+            if subprocess.call(shared, env=os.environ) != 0:
+                print("the upstream trajectories failed; no seed was run")
+                return 1
+        with dg.DagsterInstance.get() as instance:
+            instance.add_dynamic_partitions(SEEDS.name, seeds)
+        status = run_seeds(seeds, str(config))
+        failed = sorted(seed for seed, code in status.items() if code != 0)
+        if failed:
+            print(f"seed_study seeds {failed} failed; the summary is not rebuilt")
+            return 1
+        summary = materialize_command("pipeline.seed_study", f"{PREFIX}/summary", str(config))
+        return subprocess.call(summary, env=os.environ)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", required=True, help="comma-separated training seeds: 0,1,2")
+    parser.add_argument("-c", "--config", required=True, help="profile (configs/smoke.yaml)")
+    parser.add_argument(
+        "--scheduler",
+        default=os.environ.get(SCHEDULER_ENV),
+        help=f"a running dask scheduler (default ${SCHEDULER_ENV}); none: start a local one",
+    )
+    parser.add_argument(
+        "--workers", type=int, default=2, help="local workers when no scheduler (default 2)"
+    )
+    parser.add_argument(
+        "--no-upstream",
+        action="store_true",
+        help="do not materialise the main location's +trajectories first",
+    )
+    parser.add_argument(
+        "--print-config", action="store_true", help="print the study's run config and exit"
+    )
+    args = parser.parse_args(argv)
+    seeds = [s.strip() for s in args.seeds.split(",") if s.strip()]
+    bad = [s for s in seeds if not s.isdigit()]
+    if bad or not seeds or args.workers < 1:
+        parser.error(f"--seeds takes integers >= 0, got {bad or args.seeds!r}; --workers >= 1")
+    if args.print_config:
+        profile = yaml.safe_load(Path(args.config).read_text()) or {}
+        print(yaml.safe_dump(study_run_config(profile), sort_keys=False), end="")
+        return 0
+    with contextlib.ExitStack() as stack:
+        if not args.scheduler:
+            start = time.monotonic()
+            cluster = stack.enter_context(SeedCluster(args.workers, echo=True))
+            print(
+                f"dask cluster {cluster.address}: {args.workers} workers, 1 thread each "
+                f"(started in {time.monotonic() - start:.1f} s)",
+                flush=True,
+            )
+            args.scheduler = cluster.address
+        os.environ[SCHEDULER_ENV] = args.scheduler
+        return study(seeds, args.config, upstream=not args.no_upstream)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
