@@ -167,7 +167,7 @@ def comparable_metadata(name: str, metadata: dict[str, Any]) -> dict[str, Any]:
         if k not in RUN_METADATA and not WALL_CLOCK_METADATA.fullmatch(k)
     }
     if name == "metric_table":  # the summary's last column is the plan time
-        assert out["table_summary"].splitlines()[0].rstrip(" |").endswith("plan s")
+        assert out["table_summary"].splitlines()[0].rstrip(" |").endswith("plan s (most)")
         out["table_summary"] = _without_last_column(out["table_summary"])
     return out
 

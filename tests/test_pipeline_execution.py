@@ -72,12 +72,12 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     executed = load_latest(instance, "executed_plans")
     keys = ["scenario", "method", "repeat", "agent", "t"]
     joined = plans.merge(executed, on=keys, suffixes=("_plan", ""), validate="one_to_one")
-    assert len(joined) == len(plans) == len(executed) == 4 * 2 * (4 + 8 + 16) * 176
+    assert len(joined) == len(plans) == len(executed) == 5 * 2 * (4 + 8 + 16) * 176
     np.testing.assert_array_equal(joined.plan_x, joined.x_plan)  # each car drove its own plan
     assert (executed[executed.t == 0].tracking_error_m < 0.01).all()  # placed at the start
     table = load_latest(instance, "execution_table")
     metrics = load_latest(instance, "metric_table")
-    assert len(table) == 4 * 2 * 3  # methods x repeats x scenarios
+    assert len(table) == 5 * 2 * 3  # methods x repeats x scenarios
     planned = table.merge(metrics, on=["scenario", "method", "repeat"], suffixes=("", "_m"))
     np.testing.assert_allclose(planned.r_agent_planned, planned.r_agent_m)
     for column in ("car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
