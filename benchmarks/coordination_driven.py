@@ -18,7 +18,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from coordination_scale import batch_config, latest_models, profile_config
+from coordination_scale import (
+    add_attempts_option,
+    batch_config,
+    latest_models,
+    profile_config,
+    with_attempts,
+)
 
 from mrdiff.evaluation import evaluate_plans, summarise
 from mrdiff.execution import execute_plans, execution_metrics
@@ -39,12 +45,7 @@ def main() -> None:
     parser.add_argument(
         "--torch-threads", type=int, help="torch threads of the planner (default: the profile's)"
     )
-    parser.add_argument(
-        "--attempts",
-        type=int,
-        help="samples per joint plan of every method until one is collision-free (default: "
-        "the profile's, for its retried methods)",
-    )
+    add_attempts_option(parser)
     parser.add_argument(
         "--retiming-separation", type=float, help="m kept in re-timing (default: the profile's)"
     )
@@ -53,10 +54,7 @@ def main() -> None:
     config = batch_config(profile_config(args.methods), args.methods, args.repeats, args.seed)
     if args.torch_threads is not None:
         config = dataclasses.replace(config, torch_threads=args.torch_threads)
-    if args.attempts is not None:
-        config = dataclasses.replace(
-            config, attempts=args.attempts, retried_methods=tuple(args.methods)
-        )
+    config = with_attempts(config, args.attempts, args.methods)
     if args.retiming_separation is not None:
         retiming = dataclasses.replace(config.retiming, separation=args.retiming_separation)
         config = dataclasses.replace(config, retiming=retiming)

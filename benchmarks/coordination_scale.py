@@ -69,6 +69,22 @@ def batch_config(base, methods, repeats: int, seed: int):
     )
 
 
+def add_attempts_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--attempts",
+        type=int,
+        help="samples per joint plan of every method until one is collision-free (default: "
+        "the profile's, for its retried methods)",
+    )
+
+
+def with_attempts(config, attempts: int | None, methods):
+    """config with every one of methods retried up to `attempts` samples (None: as is)."""
+    if attempts is None:
+        return config
+    return dataclasses.replace(config, attempts=attempts, retried_methods=tuple(methods))
+
+
 def one_plan_seconds(model, critic, scenario, base, method: str, args) -> float:
     """The median seconds of one joint plan alone, after a warm-up plan."""
     alone = dataclasses.replace(
@@ -96,19 +112,10 @@ def main() -> None:
     parser.add_argument(
         "--place-scale", type=float, help="the place term's weight (default: the profile's)"
     )
-    parser.add_argument(
-        "--attempts",
-        type=int,
-        help="samples per joint plan of every method until one is collision-free (default: "
-        "the profile's, for its retried methods)",
-    )
+    add_attempts_option(parser)
     args = parser.parse_args()
     model, critic = latest_models()
-    base = profile_config(args.methods)
-    if args.attempts is not None:
-        base = dataclasses.replace(
-            base, attempts=args.attempts, retried_methods=tuple(args.methods)
-        )
+    base = with_attempts(profile_config(args.methods), args.attempts, args.methods)
     if args.place_scale is not None:
         base = dataclasses.replace(base, place_scale=args.place_scale)
     teams = (

@@ -74,8 +74,8 @@ def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.Data
         hits, plans = int(group.collision_free.sum()), len(group)
         low, high = wilson_interval(hits, plans, confidence=confidence)
         row = {"scenario": scenario, "method": method, "success": hits / plans}
-        first = group.collision_free & (group.attempt == 0) if "attempt" in group else None
-        row["first_success"] = hits / plans if first is None else float(first.mean())
+        first = group.collision_free & (group.get("attempt", 0) == 0)
+        row["first_success"] = float(first.mean())
         row["plan_seconds_max"] = float(group.get("plan_seconds", pd.Series([np.nan])).max())
         row["n_robots"] = int(group.n_robots.iloc[0])
         rows.append(row | {"success_low": low, "success_high": high, "plans": plans})

@@ -382,12 +382,13 @@ def plan_scenario(
             plans = plans[: repeats * n]
             if spec.retiming is not None:
                 begin = time.perf_counter()
-                plans = _retimed(plans, n, dataclasses.replace(config.retiming, kind=spec.retiming))
+                plans = _method_retimed(plans, n, method, config)
                 seconds += (time.perf_counter() - begin) / repeats
             seconds, attempt = np.full(repeats, seconds), np.zeros(repeats, dtype=np.int16)
             if method in config.retried_methods:
-                retry = _Retry(model, critic, scenario, maze, method, config)
-                plans, attempt, seconds = retry(plans, attempt, seconds)
+                plans, attempt, seconds = _sample_again(
+                    model, critic, scenario, maze, method, config, plans, attempt, seconds
+                )
             goals = np.tile(scenario.goals(), (repeats, 1))
             frames.append(_plan_frame(scenario, method, plans, goals, seconds, attempt, config))
             if progress is not None:
@@ -405,56 +406,37 @@ def _noise(model: TrajectoryDiffusion, rows: int, seed: int) -> tuple[torch.Tens
     return drawn[:, 0], drawn[:, 1:].transpose(0, 1)
 
 
-@dataclass
-class _Retry:
-    """Samples again, from fresh noise, the joint plans of a method that are not
-    collision-free, up to `config.attempts` samples per plan."""
+def _sample_again(model, critic, scenario, maze, method, config, plans, attempt, seconds):
+    """plans [R * N, H, state] with each joint plan that is not collision-free sampled
+    again from fresh noise, up to `config.attempts` samples in all; each plan's attempt and
+    seconds [R] count the samples it took."""
+    n, plans = scenario.n_robots, plans.copy()
+    pending = list(range(len(attempt)))  # the plans not yet seen collision-free
+    for number in range(1, config.attempts):
+        pending = [r for r in pending if not _collision_free(plans[r * n : (r + 1) * n], maze)]
+        if not pending:
+            break
+        begin = time.perf_counter()
+        # Attempt k's noise has its own seed, derived from (seed, k) (torch's generator reads
+        # only a seed's low 32 bits, so an offset above them would repeat it).
+        seed = int(np.random.SeedSequence([config.seed, number]).generate_state(1)[0])
+        noise, step_noise = _noise(model, (pending[-1] + 1) * n, seed)
+        rows = np.concatenate([np.arange(r * n, (r + 1) * n) for r in pending])
+        fresh = _sample(
+            model, critic, scenario, maze, method, config, noise[rows], step_noise[:, rows]
+        )
+        fresh = _method_retimed(fresh.numpy(), n, method, config)
+        share = (time.perf_counter() - begin) / len(pending)
+        for k, r in enumerate(pending):
+            if np.isfinite(fresh[k * n : (k + 1) * n]).all():
+                plans[r * n : (r + 1) * n] = fresh[k * n : (k + 1) * n]
+                attempt[r] = number
+            seconds[r] += share
+    return plans, attempt, seconds
 
-    model: TrajectoryDiffusion
-    critic: AnyCritic | None
-    scenario: Scenario
-    maze: Maze
-    method: str
-    config: PlanningConfig
 
-    def __call__(self, plans: np.ndarray, attempt: np.ndarray, seconds: np.ndarray):
-        n, plans = self.scenario.n_robots, plans.copy()
-        spec = METHOD_SPECS[self.method]
-        for number in range(1, self.config.attempts):
-            failing = [r for r in range(len(attempt)) if not self._collision_free(plans, r)]
-            if not failing:
-                break
-            begin = time.perf_counter()
-            # Attempt k's noise has its own seed, derived from (seed, k) (torch's generator
-            # reads only a seed's low 32 bits, so an offset above them would repeat it).
-            seed = int(np.random.SeedSequence([self.config.seed, number]).generate_state(1)[0])
-            noise, step_noise = _noise(self.model, (failing[-1] + 1) * n, seed)
-            rows = np.concatenate([np.arange(r * n, (r + 1) * n) for r in failing])
-            fresh = _sample(
-                self.model,
-                self.critic,
-                self.scenario,
-                self.maze,
-                self.method,
-                self.config,
-                noise[rows],
-                step_noise[:, rows],
-            ).numpy()
-            if spec.retiming is not None:
-                retiming = dataclasses.replace(self.config.retiming, kind=spec.retiming)
-                fresh = _retimed(fresh, n, retiming)
-            share = (time.perf_counter() - begin) / len(failing)
-            for k, r in enumerate(failing):
-                if np.isfinite(fresh[k * n : (k + 1) * n]).all():
-                    plans[r * n : (r + 1) * n] = fresh[k * n : (k + 1) * n]
-                    attempt[r] = number
-                seconds[r] += share
-        return plans, attempt, seconds
-
-    def _collision_free(self, plans: np.ndarray, repeat: int) -> bool:
-        n = self.scenario.n_robots
-        positions = plans[repeat * n : (repeat + 1) * n, :, :2]
-        return bool(joint_conflicts(positions, self.maze)["collision_free"])
+def _collision_free(joint: np.ndarray, maze: Maze) -> bool:
+    return bool(joint_conflicts(joint[..., :2], maze)["collision_free"])
 
 
 def _sample_key(method: str, config: PlanningConfig) -> tuple:
@@ -492,6 +474,14 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             places=torch.tensor(np.stack([scenario.starts(), scenario.goals()], axis=1)),
         )
     return model.sample(starts, goals, initial_noise=noise, step_noise=step_noise, guide=guide)
+
+
+def _method_retimed(plans: np.ndarray, n: int, method: str, config: PlanningConfig):
+    """plans re-timed as the method re-times them (unchanged when it does not)."""
+    kind = METHOD_SPECS[method].retiming
+    if kind is None:
+        return plans
+    return _retimed(plans, n, dataclasses.replace(config.retiming, kind=kind))
 
 
 def _retimed(plans: np.ndarray, n: int, config: RetimingConfig) -> np.ndarray:
