@@ -21,8 +21,9 @@ from pathlib import Path
 
 import psutil
 
+from pipeline.launch import materialize_command
 from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster
-from pipeline.seed_study import materialize_command, study
+from pipeline.seed_study import study
 
 
 def use_home(path: Path) -> None:

@@ -33,6 +33,7 @@ from pipeline.assets.seed_study import (
     UPSTREAM,
     seed_study_summary,
 )
+from pipeline.launch import materialize_command, run_partitions
 from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster, seed_study_executor
 from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
@@ -43,9 +44,9 @@ defs = dg.Definitions(
     executor=seed_study_executor,
 )
 
-DAGSTER = str(Path(sys.executable).with_name("dagster"))
 # Profile ops the seed study takes over: its stages under the seed_study/ prefix.
 PROFILE_OPS = ("diffusion_checkpoint", "mappo_critic", "guided_plans")
+LOCATION = "pipeline.seed_study"
 PARTITIONED = ",".join(a.key.to_user_string() for a in SEED_ASSETS)
 
 
@@ -54,26 +55,6 @@ def study_run_config(profile: dict) -> dict:
     settings of each retrained stage, under the op name of its seed-study copy."""
     ops = profile.get("ops", {})
     return {"ops": {f"{PREFIX}__{op}": ops[op] for op in PROFILE_OPS if op in ops}}
-
-
-def materialize_command(location: str, select: str, config: str, partition: str | None = None):
-    command = [DAGSTER, "asset", "materialize", "-m", location, "--select", select, "-c", config]
-    return command + (["--partition", partition] if partition is not None else [])
-
-
-def run_seeds(seeds: list[str], config: str) -> dict[str, int]:
-    """One `dagster asset materialize` run per seed, all at once; their steps queue on the
-    cluster. Returns seed -> exit status."""
-    running = {}
-    for seed in seeds:
-        print(f"seed_study[{seed}]: started", flush=True)
-        command = materialize_command("pipeline.seed_study", PARTITIONED, config, seed)
-        running[seed] = subprocess.Popen(command, env=os.environ)
-    status = {}
-    for seed, process in running.items():
-        status[seed] = process.wait()
-        print(f"seed_study[{seed}]: exit {status[seed]}", flush=True)
-    return status
 
 
 def study(seeds: list[str], profile_path: str, *, upstream: bool = True) -> int:
@@ -90,12 +71,18 @@ def study(seeds: list[str], profile_path: str, *, upstream: bool = True) -> int:
                 return 1
         with dg.DagsterInstance.get() as instance:
             instance.add_dynamic_partitions(SEEDS.name, seeds)
-        status = run_seeds(seeds, str(config))
+        # Every seed at once: their steps queue on the cluster.
+        status = run_partitions(
+            "seed_study",
+            seeds,
+            lambda seed: materialize_command(LOCATION, PARTITIONED, str(config), seed),
+            workers=len(seeds),
+        )
         failed = sorted(seed for seed, code in status.items() if code != 0)
         if failed:
             print(f"seed_study seeds {failed} failed; the summary is not rebuilt")
             return 1
-        summary = materialize_command("pipeline.seed_study", f"{PREFIX}/summary", str(config))
+        summary = materialize_command(LOCATION, f"{PREFIX}/summary", str(config))
         return subprocess.call(summary, env=os.environ)
 
 

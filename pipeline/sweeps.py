@@ -11,12 +11,11 @@ import argparse
 import os
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import dagster as dg
 
 from pipeline.assets.sweep import LAMBDAS, UPSTREAM, lambda_sweep, lambda_sweep_summary
+from pipeline.launch import materialize_command, run_partitions
 from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
 
@@ -26,35 +25,7 @@ defs = dg.Definitions(
     executor=dg.in_process_executor,
 )
 
-DAGSTER = str(Path(sys.executable).with_name("dagster"))
-
-
-def materialize_command(select: str, config: str | None, partition: str | None) -> list[str]:
-    command = [DAGSTER, "asset", "materialize", "-m", "pipeline.sweeps", "--select", select]
-    if partition is not None:
-        command += ["--partition", partition]
-    return command + (["-c", config] if config else [])
-
-
-def run_partitions(partitions: list[str], config: str | None, workers: int) -> dict[str, int]:
-    """Each partition as its own `dagster asset materialize` process, `workers` at a time;
-    returns partition -> exit status. Each process's output goes to this one's."""
-    running: dict[str, subprocess.Popen] = {}
-    pending, status = list(partitions), {}
-    while pending or running:
-        while pending and len(running) < workers:
-            partition = pending.pop(0)
-            print(f"lambda_sweep[{partition}]: started", flush=True)
-            running[partition] = subprocess.Popen(
-                materialize_command("lambda_sweep", config, partition), env=os.environ
-            )
-        for partition, process in list(running.items()):
-            if process.poll() is not None:
-                status[partition] = process.returncode
-                print(f"lambda_sweep[{partition}]: exit {process.returncode}", flush=True)
-                del running[partition]
-        time.sleep(0.5)
-    return status
+LOCATION = "pipeline.sweeps"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,12 +52,17 @@ def main(argv: list[str] | None = None) -> int:
             if unknown
             else f"--workers must be >= 1, got {args.workers}"
         )
-    status = run_partitions(partitions, args.config, args.workers)
+    status = run_partitions(
+        "lambda_sweep",
+        partitions,
+        lambda lam: materialize_command(LOCATION, "lambda_sweep", args.config, lam),
+        args.workers,
+    )
     failed = sorted(p for p, code in status.items() if code != 0)
     if failed:
         print(f"lambda_sweep partitions {failed} failed; the summary is not rebuilt")
         return 1
-    return subprocess.call(materialize_command("lambda_sweep_summary", args.config, None))
+    return subprocess.call(materialize_command(LOCATION, "lambda_sweep_summary", args.config))
 
 
 if __name__ == "__main__":
