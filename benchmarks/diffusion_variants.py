@@ -8,10 +8,12 @@ e.g.
   MRDIFF_HOME=.mrdiff DAGSTER_HOME=.mrdiff/dagster .venv/bin/python \\
       benchmarks/diffusion_variants.py epochs=40 end_weight=1 torch_threads=1
 
-`save=PATH` also writes the checkpoint there. Prints the training time and the quality
-(the maze and pairs of the paper profile's check: 400 pairs, seed 20261218; the variants
-of docs/decisions.md were compared on its earlier 100 pairs, seed 7777), and, last, one
-JSON line.
+`save=PATH` also writes the checkpoint there; `pairs=N pairs_seed=S` evaluate on other
+held-out pairs than the check's (a choice made on them does not tune on the check);
+`checkpoint=PATH` evaluates a saved checkpoint instead of training one. Prints the training
+time and the quality (by default the maze and pairs of the paper profile's check: 400
+pairs, seed 20261218; the variants of docs/decisions.md were compared on its earlier 100
+pairs, seed 7777), and, last, one JSON line.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import dagster as dg
 import torch
 import yaml
 
-from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
 from mrdiff.maze import load_maze
 from pipeline.assets.diffusion import DiffusionStageConfig, held_out_quality
 from pipeline.storage import load_latest
@@ -43,10 +45,20 @@ def variant(arguments: list[str]) -> DiffusionConfig:
 
 
 def main(arguments: list[str]) -> None:
-    save = [a.partition("=")[2] for a in arguments if a.startswith("save=")]
-    arguments = [a for a in arguments if not a.startswith("save=")]
+    options = {"save", "pairs", "pairs_seed", "checkpoint"}
+    given = {k: v for k, _, v in (a.partition("=") for a in arguments) if k in options}
+    arguments = [a for a in arguments if a.partition("=")[0] not in options]
     config = variant(arguments)
     torch.set_num_threads(config.torch_threads)  # sampling too, not only training
+    stage = DiffusionStageConfig()
+    pairs = int(given.get("pairs", stage.eval_pairs))
+    pairs_seed = int(given.get("pairs_seed", stage.eval_seed))
+    maze = load_maze(stage.maze)
+    if "checkpoint" in given:
+        model = from_checkpoint(torch.load(given["checkpoint"], weights_only=True))
+        quality, _ = held_out_quality(model, maze, pairs, pairs_seed)
+        print(json.dumps({"checkpoint": given["checkpoint"], **quality}))
+        return
     table = load_latest(dg.DagsterInstance.get(), "trajectories")
     begin = time.perf_counter()
 
@@ -57,14 +69,13 @@ def main(arguments: list[str]) -> None:
 
     model, info = train_diffusion(table, config, log)
     seconds = time.perf_counter() - begin
-    stage = DiffusionStageConfig()
-    quality, _ = held_out_quality(model, load_maze(stage.maze), stage.eval_pairs, stage.eval_seed)
+    quality, _ = held_out_quality(model, maze, pairs, pairs_seed)
     print(f"variant {' '.join(arguments) or '(paper profile)'}: trained in {seconds:.0f} s")
     print(f"final epoch loss {info['epoch_loss'][-1]:.4f}")
     for key, value in quality.items():
         print(f"  {key:22s} {value:.4f}")
-    if save:
-        torch.save(model.checkpoint(), save[0])
+    if "save" in given:
+        torch.save(model.checkpoint(), given["save"])
     print(json.dumps({"variant": arguments, "train_seconds": seconds, **quality}))
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
 from mrdiff.coordination.collisions import step_distances
@@ -102,19 +102,29 @@ def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     horizon, arc = len(path), _arc(path)
     length = arc[-1]
     latest = horizon - 1 - int(np.ceil(length / config.max_step))
-    for delay in range(max(latest, -1) + 1):
-        fraction = np.clip((np.arange(horizon) - delay) / (horizon - 1 - delay), 0.0, 1.0)
-        candidate = _along(path, arc, fraction * length)
-        if _apart(candidate, fixed, config.separation):
-            return candidate
+    t, begin, size = np.arange(horizon), 0, 1
+    # The delays smallest first, in chunks that double: all of a chunk's candidates are
+    # checked at once, and at most half of the work is spent past the first that keeps apart.
+    while begin <= latest:
+        delay = np.arange(begin, min(begin + size, latest + 1))[:, None]
+        fraction = np.clip((t[None] - delay) / (horizon - 1 - delay), 0.0, 1.0)
+        candidates = _along(path, arc, fraction * length)  # [D, H, 2]
+        if not len(fixed):
+            return candidates[0]
+        closest = step_distances(fixed[None] - candidates[:, None]).min(axis=(1, 2))
+        apart = np.flatnonzero(closest >= config.separation)
+        if len(apart):
+            return candidates[apart[0]]
+        begin, size = begin + size, 2 * size
     return None
 
 
 def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndarray:
     """[H - 1, M]: grid point m [M, 2] is within `radius` of some fixed robot's step
-    t -> t + 1 (fixed [K, H, 2]). Only the pairs of a grid point and a step whose midpoint
-    two k-d trees find within radius + the longest half step are measured exactly (point to
-    segment): a point within `radius` of a step is that near its midpoint."""
+    t -> t + 1 (fixed [K, H, 2]). Two k-d trees find the pairs of a grid point and a step
+    whose midpoint lies within radius + the longest half step (a point within `radius` of a
+    step is that near its midpoint); a pair whose midpoint is within `radius` is near, and
+    only the others are measured exactly (point to segment)."""
     a, b = fixed[:, :-1].reshape(-1, 2), fixed[:, 1:].reshape(-1, 2)  # [K * (H - 1), 2]
     reach = radius + np.linalg.norm(b - a, axis=-1).max() / 2
     pairs = cKDTree((a + b) / 2).sparse_distance_matrix(
@@ -124,10 +134,12 @@ def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndar
     if not len(pairs):
         return near
     step, point = pairs["i"].astype(int), pairs["j"].astype(int)
-    ab, ap = (b - a)[step], points[point] - a[step]
+    hit = pairs["v"] < radius
+    shell = np.flatnonzero(~hit)
+    ab, ap = (b - a)[step[shell]], points[point[shell]] - a[step[shell]]
     squared = (ab**2).sum(-1)
     along = np.clip((ap * ab).sum(-1) / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
-    hit = ((ap - along[:, None] * ab) ** 2).sum(-1) < radius**2
+    hit[shell] = ((ap - along[:, None] * ab) ** 2).sum(-1) < radius**2
     near[step[hit] % (fixed.shape[1] - 1), point[hit]] = True
     return near
 
@@ -147,29 +159,9 @@ def _profile_timing(
         blocked[:-1] |= near
         blocked[1:] |= near
     width = max(1, int(largest / resolution + 1e-9))
-    # Cost of being at grid point m at t: the squared lag behind (or lead on) the plan's own
-    # timing, so that a robot nothing blocks keeps the model's timing.
-    lag = (grid[None] - arc[:, None]) ** 2  # [H, M]
-    cost = np.full(len(grid), np.inf)
-    cost[0] = 0.0 if not blocked[0, 0] else np.inf
-    came = np.zeros((horizon, len(grid)), dtype=np.int16)
-    padded = np.full(len(grid) + width, np.inf)
-    # options[m, k] = cost of arriving at m with a step of k = width - j grid points: a view
-    # of padded, so it follows each t's costs.
-    options = sliding_window_view(padded, width + 1)  # [M, width + 1]
-    every = np.arange(len(grid))
-    for t in range(1, horizon):
-        padded[width:] = cost
-        best = options.argmin(axis=1)
-        came[t] = width - best
-        cost = options[every, best] + lag[t]
-        cost[blocked[t]] = np.inf
-    if not np.isfinite(cost[-1]):
+    index = _cheapest_timing(grid, arc, blocked, width)
+    if index is None:
         return None
-    index = np.empty(horizon, dtype=int)
-    index[-1] = len(grid) - 1
-    for t in range(horizon - 1, 0, -1):
-        index[t - 1] = index[t] - came[t, index[t]]
     # The grid makes steps alternate between multiples of the resolution; smoothing the arc
     # length over time evens them (it stays monotone and within max_step), as long as the
     # exact step-wise check still passes.
@@ -178,6 +170,37 @@ def _profile_timing(
         if _apart(candidate, fixed, config.separation):
             return candidate
     return None
+
+
+def _cheapest_timing(
+    grid: np.ndarray, arc: np.ndarray, blocked: np.ndarray, width: int
+) -> np.ndarray | None:
+    """Grid index [H] of each t on the cheapest timing: from grid point 0 at t = 0 to the
+    last at t = H-1, each step forward by 0 to `width` grid points, no blocked [H, M] point;
+    the cost of being at m at t is the squared lag behind (or lead on) the plan's own timing
+    arc [H], so that a robot nothing blocks keeps the model's timing. None: no timing."""
+    horizon, size = blocked.shape
+    costs = np.empty((horizon, size))
+    costs[0] = np.inf
+    costs[0, 0] = 0.0 if not blocked[0, 0] else np.inf
+    lag = (grid[None] - arc[:, None]) ** 2  # [H, M]
+    lag[blocked] = np.inf  # a blocked point costs infinitely much
+    for t in range(1, horizon):
+        # The cheapest arrival at m: the least cost over m - width .. m at t - 1.
+        minimum_filter1d(
+            costs[t - 1], width + 1, output=costs[t], mode="constant", cval=np.inf,
+            origin=width // 2,
+        )  # fmt: skip
+        costs[t] += lag[t]
+    if not np.isfinite(costs[-1, -1]):
+        return None
+    # Back from the goal: each t's predecessor is the first (the longest step) of the cheapest.
+    index = np.empty(horizon, dtype=int)
+    index[-1] = size - 1
+    for t in range(horizon - 1, 0, -1):
+        low = max(0, index[t] - width)
+        index[t - 1] = low + int(np.argmin(costs[t - 1, low : index[t] + 1]))
+    return index
 
 
 def _smoothed(s: np.ndarray, passes: int) -> np.ndarray:
