@@ -42,6 +42,7 @@ from mrdiff.critic import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
+from mrdiff.numerics import subnormals_flushed, torch_threads
 from mrdiff.sim.car import ROBOT_RADIUS
 
 __all__ = [
@@ -352,10 +353,8 @@ def plan_scenario(
     for method in config.methods:
         key = _sample_key(method, config)
         needed[key] = max(needed.get(key, 0), counts[method])
-    threads = torch.get_num_threads()
-    torch.set_num_threads(config.torch_threads)
     frames, samples = [], {}
-    try:
+    with torch_threads(config.torch_threads), subnormals_flushed():
         for method in config.methods:
             spec, key, repeats = METHOD_SPECS[method], _sample_key(method, config), counts[method]
             if key not in samples:
@@ -393,8 +392,6 @@ def plan_scenario(
             frames.append(_plan_frame(scenario, method, plans, goals, seconds, attempt, config))
             if progress is not None:
                 progress(method, float(seconds.mean()))
-    finally:
-        torch.set_num_threads(threads)
     return pd.concat(frames, ignore_index=True)
 
 

@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from mrdiff.numerics import torch_threads
+
 __all__ = ["PPOConfig", "ActorCritic", "RowEnv", "RowStep", "gae", "train_ppo", "LogFn"]
 
 LogFn = Callable[[int, dict], None]
@@ -182,12 +184,8 @@ def train_ppo(
     over the last 50 episodes ("rolling_success") and the mean episode return.
     """
     torch.manual_seed(config.seed)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(config.torch_threads)
-    try:
+    with torch_threads(config.torch_threads):
         return _train(env, config, log or (lambda step, metrics: None), agent)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
