@@ -33,6 +33,7 @@ from mrdiff.critic import trajectory_value
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, train_step
 from mrdiff.envs.formation import FormationVecEnv
 from mrdiff.guidance import GuidanceConfig, JointGuide
+from mrdiff.numerics import flush_subnormals
 from mrdiff.set_critic import SetCritic
 
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
@@ -137,6 +138,7 @@ def plan_time(model: TrajectoryDiffusion, n: int, guidance: GuidanceConfig | Non
         guide = JointGuide(
             model, guidance, n_robots=n, critic=critic, target=target, offsets=goals - target
         )
+    flush_subnormals()  # as guided_plans samples
     start = time.perf_counter()
     model.sample(starts, goals, seed=0, guide=guide)
     return time.perf_counter() - start

@@ -7,24 +7,20 @@ from collections.abc import Iterator
 
 import torch
 
-__all__ = ["subnormals_flushed", "torch_threads"]
+__all__ = ["flush_subnormals", "torch_threads"]
 
 
-@contextlib.contextmanager
-def subnormals_flushed() -> Iterator[None]:
-    """torch flushes subnormal floats to zero inside, and stops on the way out.
+def flush_subnormals() -> None:
+    """Have torch flush subnormal floats to zero from now on, in this process.
 
     The set critic's radial basis exp(-(d - c)^2 / w^2) of robots several metres apart, and
     its gradient, fall into float32's subnormal range (below 1.2e-38), where x86 arithmetic
     is many times slower. Flushed to zero, MAPPO trains 1.19x and a MAPPO-guided plan samples
-    1.15x faster, with the same weights and plans to the bit (docs/decisions.md). torch has
-    no getter for the setting, so it is left off afterwards, torch's default.
+    1.15x faster, with the same weights and plans to the bit (docs/decisions.md). The setting
+    is left on: switching it off again (`torch.set_flush_denormal(False)`) made later
+    diffusion training 1.1-1.35x slower than a process that never touched it.
     """
     torch.set_flush_denormal(True)
-    try:
-        yield
-    finally:
-        torch.set_flush_denormal(False)
 
 
 @contextlib.contextmanager

@@ -42,7 +42,7 @@ from mrdiff.critic import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
-from mrdiff.numerics import subnormals_flushed, torch_threads
+from mrdiff.numerics import flush_subnormals, torch_threads
 from mrdiff.sim.car import ROBOT_RADIUS
 
 __all__ = [
@@ -354,7 +354,8 @@ def plan_scenario(
         key = _sample_key(method, config)
         needed[key] = max(needed.get(key, 0), counts[method])
     frames, samples = [], {}
-    with torch_threads(config.torch_threads), subnormals_flushed():
+    flush_subnormals()
+    with torch_threads(config.torch_threads):
         for method in config.methods:
             spec, key, repeats = METHOD_SPECS[method], _sample_key(method, config), counts[method]
             if key not in samples:

@@ -24,7 +24,7 @@ import torch
 
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
-from mrdiff.numerics import subnormals_flushed
+from mrdiff.numerics import flush_subnormals
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
 from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
@@ -375,15 +375,15 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
         if log is not None:
             log(step, metrics)
 
-    with subnormals_flushed():
-        agent, summary = train_ppo(rows, config.ppo, log_update, agent=agent)
-        agent.eval()
-        evaluation = evaluate_formation(agent, config)
-        by_size = {}
-        if config.critic == "set":
-            for n in sorted({4, *config.eval_team_sizes}):
-                result = evaluate_formation(agent, config, n_agents=n, record=0)
-                by_size[str(n)] = {k: v for k, v in result.items() if k != "trace"}
+    flush_subnormals()
+    agent, summary = train_ppo(rows, config.ppo, log_update, agent=agent)
+    agent.eval()
+    evaluation = evaluate_formation(agent, config)
+    by_size = {}
+    if config.critic == "set":
+        for n in sorted({4, *config.eval_team_sizes}):
+            result = evaluate_formation(agent, config, n_agents=n, record=0)
+            by_size[str(n)] = {k: v for k, v in result.items() if k != "trace"}
     state = agent.state_dict()
     return {
         "critic_state_dict": agent.critic.state_dict(),
