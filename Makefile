@@ -81,6 +81,7 @@ bench: install
 	$(PY) benchmarks/ppo_reference.py
 	$(PY) benchmarks/diffusion_speed.py
 	$(PY) benchmarks/hardware_limit.py
+	$(PY) benchmarks/subnormals.py --mappo 200000
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
 	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories

@@ -31,7 +31,6 @@ from mrdiff.diffusion.spline import (
     greville_abscissae,
 )
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
-from mrdiff.numerics import flush_subnormals
 
 __all__ = [
     "DiffusionConfig",
@@ -481,7 +480,6 @@ def train_diffusion(
 ) -> tuple[TrajectoryDiffusion, dict]:
     """Train on the trajectory table; returns the EMA model and the loss curves."""
     log = log or (lambda step, metrics: None)
-    flush_subnormals()  # as MAPPO and planning do: no bit changes, and no slower
     threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     try:

@@ -24,7 +24,6 @@ import torch
 
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
-from mrdiff.numerics import flush_subnormals
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
 from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
@@ -375,7 +374,6 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
         if log is not None:
             log(step, metrics)
 
-    flush_subnormals()
     agent, summary = train_ppo(rows, config.ppo, log_update, agent=agent)
     agent.eval()
     evaluation = evaluate_formation(agent, config)
