@@ -43,7 +43,18 @@ def as_products(net: SetValueNet, position, velocity, present) -> torch.Tensor:
     return torch.stack([t.sum(-2) for t in terms], dim=-2).flatten(-2)
 
 
-def timed(features, net, position, velocity, present, weights, rounds: int):
+def team_states(states: int, n: int):
+    """Random team states of n robots spread over a few metres, as in a corridor: positions,
+    velocities, presence, and the weights of a scalar of the 32 features."""
+    position = torch.randn(states, n, 2) * 2
+    velocity = torch.randn(states, n, 2) * 0.5
+    return position, velocity, torch.ones(states, n), torch.linspace(0, 1, 32)
+
+
+def timed(features, position, velocity, present, weights, rounds: int):
+    """Seconds of features(p, v, present) with its gradient (after a warm-up), and the last
+    features and gradient."""
+
     def run():
         p, v = position.clone().requires_grad_(True), velocity.clone().requires_grad_(True)
         out = features(p, v, present)
@@ -67,12 +78,7 @@ def main() -> None:
     torch.manual_seed(0)
     net, rows = SetValueNet(), []
     for n in args.sizes:
-        # Robots of a team spread over a few metres, as in a corridor.
-        position = torch.randn(args.states, n, 2) * 2
-        velocity = torch.randn(args.states, n, 2) * 0.5
-        present = torch.ones(args.states, n)
-        weights = torch.linspace(0, 1, 32)
-        inputs = (net, position, velocity, present, weights, args.rounds)
+        inputs = (*team_states(args.states, n), args.rounds)
         einsum_s, (f0, g0) = timed(net._neighbourhood, *inputs)
         products_s, (f1, g1) = timed(lambda p, v, m: as_products(net, p, v, m), *inputs)
         row = {

@@ -28,26 +28,19 @@ import torch
 
 from mrdiff.numerics import flush_subnormals
 
+sys.path.insert(0, str(Path(__file__).parent))  # the sibling benchmarks' helpers
+
 
 def neighbourhood_seconds(states: int, rounds: int = 10) -> float:
+    from critic_pairs import team_states, timed
+
     from mrdiff.set_critic import SetValueNet
 
     torch.manual_seed(0)
     torch.set_num_threads(2)
     net = SetValueNet()
-    position, velocity = torch.randn(states, 16, 2) * 2, torch.randn(states, 16, 2) * 0.5
-    present, weights = torch.ones(states, 16), torch.linspace(0, 1, 32)
-
-    def run() -> None:
-        p, v = position.clone().requires_grad_(True), velocity.clone().requires_grad_(True)
-        out = net._neighbourhood(p, v, present)
-        torch.autograd.grad((out * weights).sum(), [p, v])
-
-    run()
-    begin = time.perf_counter()
-    for _ in range(rounds):
-        run()
-    return (time.perf_counter() - begin) / rounds
+    seconds, _ = timed(net._neighbourhood, *team_states(states, 16), rounds)
+    return seconds
 
 
 def mappo_seconds(rows: int, save: str) -> float:
@@ -69,7 +62,6 @@ def mappo_seconds(rows: int, save: str) -> float:
 
 def plans_seconds(repeats: int, save: str) -> float:
     """Seconds of `repeats` guided_profiled plans of team16 (attempts 1), plans saved."""
-    sys.path.insert(0, str(Path(__file__).parent))
     from coordination_scale import batch_config, latest_models, profile_config
 
     from mrdiff.planning import load_scenario, plan_scenario

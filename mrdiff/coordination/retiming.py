@@ -93,9 +93,13 @@ def _along(path: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])], axis=-1)
 
 
-def _apart(candidate: np.ndarray, fixed: np.ndarray, separation: float) -> bool:
-    """True when the plan [H, 2] keeps `separation` from each fixed plan [K, H, 2]."""
-    return len(fixed) == 0 or bool(step_distances(fixed - candidate).min() >= separation)
+def _apart(candidates: np.ndarray, fixed: np.ndarray, separation: float) -> np.ndarray:
+    """[...]: each candidate plan [..., H, 2] keeps `separation` from every fixed plan
+    [K, H, 2], at the states and along the steps."""
+    if len(fixed) == 0:
+        return np.ones(candidates.shape[:-2], dtype=bool)
+    closest = step_distances(fixed - candidates[..., None, :, :])  # [..., K, H - 1]
+    return closest.min(axis=(-2, -1)) >= separation
 
 
 def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
@@ -109,10 +113,7 @@ def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
         delay = np.arange(begin, min(begin + size, latest + 1))[:, None]
         fraction = np.clip((t[None] - delay) / (horizon - 1 - delay), 0.0, 1.0)
         candidates = _along(path, arc, fraction * length)  # [D, H, 2]
-        if not len(fixed):
-            return candidates[0]
-        closest = step_distances(fixed[None] - candidates[:, None]).min(axis=(1, 2))
-        apart = np.flatnonzero(closest >= config.separation)
+        apart = np.flatnonzero(_apart(candidates, fixed, config.separation))
         if len(apart):
             return candidates[apart[0]]
         begin, size = begin + size, 2 * size

@@ -31,6 +31,7 @@ from mrdiff.diffusion.spline import (
     greville_abscissae,
 )
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
+from mrdiff.numerics import torch_threads
 
 __all__ = [
     "DiffusionConfig",
@@ -480,9 +481,7 @@ def train_diffusion(
 ) -> tuple[TrajectoryDiffusion, dict]:
     """Train on the trajectory table; returns the EMA model and the loss curves."""
     log = log or (lambda step, metrics: None)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(config.torch_threads)
-    try:
+    with torch_threads(config.torch_threads):
         torch.manual_seed(config.seed)
         states, pairs = trajectory_array(table, config.columns)
         horizon = states.shape[1]
@@ -534,5 +533,3 @@ def train_diffusion(
             "steps": step,
             "wall_seconds": time.perf_counter() - start,
         }
-    finally:
-        torch.set_num_threads(threads)
