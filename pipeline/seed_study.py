@@ -50,19 +50,29 @@ LOCATION = "pipeline.seed_study"
 PARTITIONED = ",".join(a.key.to_user_string() for a in SEED_ASSETS)
 
 
-def study_run_config(profile: dict) -> dict:
+def study_run_config(profile: dict, plans: int | None = None) -> dict:
     """The seed study's run config from a profile's (configs/smoke.yaml): the profile's
-    settings of each retrained stage, under the op name of its seed-study copy."""
+    settings of each retrained stage, under the op name of its seed-study copy. With
+    `plans`, every method plans that many joint plans per scenario and seed (the paired
+    repeats at most that many): a seed's planning then costs a fraction of the profile's."""
     ops = profile.get("ops", {})
-    return {"ops": {f"{PREFIX}__{op}": ops[op] for op in PROFILE_OPS if op in ops}}
+    run = {f"{PREFIX}__{op}": ops[op] for op in PROFILE_OPS if op in ops}
+    if plans is not None:
+        planning = dict(run.get(f"{PREFIX}__guided_plans", {}).get("config", {}))
+        planning["success_repeats"] = plans
+        planning["repeats"] = min(planning.get("repeats", plans), plans)
+        run[f"{PREFIX}__guided_plans"] = {"config": planning}
+    return {"ops": run}
 
 
-def study(seeds: list[str], profile_path: str, *, upstream: bool = True) -> int:
+def study(
+    seeds: list[str], profile_path: str, *, upstream: bool = True, plans: int | None = None
+) -> int:
     """Materialise the seeds' partitions and the summary; the cluster is $MRDIFF_DASK_SCHEDULER."""
     profile = yaml.safe_load(Path(profile_path).read_text()) or {}
     with tempfile.TemporaryDirectory(prefix="mrdiff-seed-study-") as tmp:
         config = Path(tmp) / "seed_study.yaml"
-        config.write_text(yaml.safe_dump(study_run_config(profile), sort_keys=False))
+        config.write_text(yaml.safe_dump(study_run_config(profile, plans), sort_keys=False))
         if upstream:  # the main location's trajectories, with the profile's settings
             print("upstream: +trajectories of the main location", flush=True)
             shared = materialize_command("pipeline", "+trajectories", profile_path)
@@ -99,6 +109,12 @@ def main(argv: list[str] | None = None) -> int:
         "--workers", type=int, default=2, help="local workers when no scheduler (default 2)"
     )
     parser.add_argument(
+        "--plans",
+        type=int,
+        help="joint plans of every method per scenario and seed (default: the profile's "
+        "repeats and success_repeats)",
+    )
+    parser.add_argument(
         "--no-upstream",
         action="store_true",
         help="do not materialise the main location's +trajectories first",
@@ -111,9 +127,11 @@ def main(argv: list[str] | None = None) -> int:
     bad = [s for s in seeds if not s.isdigit()]
     if bad or not seeds or args.workers < 1:
         parser.error(f"--seeds takes integers >= 0, got {bad or args.seeds!r}; --workers >= 1")
+    if args.plans is not None and args.plans < 1:
+        parser.error(f"--plans takes an integer >= 1 (joint plans per method), got {args.plans}")
     if args.print_config:
         profile = yaml.safe_load(Path(args.config).read_text()) or {}
-        print(yaml.safe_dump(study_run_config(profile), sort_keys=False), end="")
+        print(yaml.safe_dump(study_run_config(profile, args.plans), sort_keys=False), end="")
         return 0
     with contextlib.ExitStack() as stack:
         if not args.scheduler:
@@ -126,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             args.scheduler = cluster.address
         os.environ[SCHEDULER_ENV] = args.scheduler
-        return study(seeds, args.config, upstream=not args.no_upstream)
+        return study(seeds, args.config, upstream=not args.no_upstream, plans=args.plans)
 
 
 if __name__ == "__main__":

@@ -77,6 +77,38 @@ def test_the_study_takes_the_profiles_settings_of_the_retrained_stages():
     }
 
 
+def test_plans_sets_every_methods_joint_plans_and_caps_the_paired_repeats():
+    profile = {"ops": {"guided_plans": {"config": {"repeats": 10, "success_repeats": 50}}}}
+    planning = study_run_config(profile, plans=4)["ops"]["seed_study__guided_plans"]["config"]
+    assert (planning["repeats"], planning["success_repeats"]) == (4, 4)
+    planning = study_run_config(profile, plans=20)["ops"]["seed_study__guided_plans"]["config"]
+    assert (planning["repeats"], planning["success_repeats"]) == (10, 20)
+    assert profile["ops"]["guided_plans"]["config"]["success_repeats"] == 50  # not mutated
+
+
+def test_plans_below_one_is_refused_with_the_value():
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.seed_study",
+            "--seeds",
+            "0",
+            "-c",
+            "x.yaml",
+            "--plans",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert (
+        out.returncode == 2
+        and "--plans takes an integer >= 1" in out.stderr
+        and "got 0" in out.stderr
+    )
+
+
 def test_a_worker_caps_the_threads_a_stage_asks_torch_for():
     code = (
         "import torch\n"
