@@ -11,6 +11,7 @@ import pandas as pd
 from scipy import stats
 
 from mrdiff.evaluation import summarise
+from mrdiff.stats import wilson_interval
 
 MEASURES = ("r_agent", "r_obs", "r_agent_delta", "r_obs_delta", "success_pct")
 """Per-seed measures, in percent or points: the rates, their drops against the baseline and
@@ -40,11 +41,16 @@ def seed_rows(seed: int, metrics: pd.DataFrame) -> pd.DataFrame:
 def over_seeds(rows: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
     """Per (scenario, method) over the seeds of ``rows``: for each of MEASURES its mean, its
     std over seeds (ddof 1) and the Student-t interval of the mean; with one seed the std
-    is 0 and the interval the value itself."""
+    is 0 and the interval the value itself. The collision-free plans of every seed are also
+    pooled: `free_plans` of `plans`, with the Wilson interval of that rate in percent."""
     out = []
     for (scenario, method), group in rows.groupby(["scenario", "method"], sort=False):
         n = len(group)
-        row = {"scenario": scenario, "method": method, "seeds": n}
+        plans = int(group.plans.sum())
+        free = int(round(float((group.success_pct * group.plans).sum()) / 100))
+        low, high = wilson_interval(free, plans, confidence=confidence)
+        row = {"scenario": scenario, "method": method, "seeds": n, "plans": plans}
+        row |= {"free_plans": free, "free_ci_low": 100 * low, "free_ci_high": 100 * high}
         quantile = stats.t.ppf(0.5 + confidence / 2, n - 1) if n > 1 else 0.0
         for name in MEASURES:
             values = group[name].to_numpy(float)
@@ -65,8 +71,8 @@ def seed_study_markdown(summary: pd.DataFrame, rows: pd.DataFrame) -> str:
     """The mean +- std over seeds per scenario and method, then the per-seed table."""
     lines = [
         "| scenario | method | seeds | R_agent % | R_obs % | drop vs baseline (points) "
-        "| collision-free % |",
-        "|---|---|---|---|---|---|---|",
+        "| collision-free % | collision-free plans, pooled |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in summary.itertuples():
         lines.append(
@@ -75,7 +81,8 @@ def seed_study_markdown(summary: pd.DataFrame, rows: pd.DataFrame) -> str:
             f"| {r.r_obs_mean:.1f} +- {r.r_obs_std:.1f} "
             f"| {r.r_agent_delta_mean:+.1f} +- {r.r_agent_delta_std:.1f} "
             f"[{r.r_agent_delta_ci_low:+.1f}, {r.r_agent_delta_ci_high:+.1f}] "
-            f"| {r.success_pct_mean:.0f} +- {r.success_pct_std:.0f} |"
+            f"| {r.success_pct_mean:.0f} +- {r.success_pct_std:.0f} "
+            f"| {r.free_plans} of {r.plans} [{r.free_ci_low:.0f}, {r.free_ci_high:.0f}] |"
         )
     lines += [
         "",

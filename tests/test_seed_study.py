@@ -57,6 +57,18 @@ def test_over_seeds_is_the_mean_and_its_t_interval():
     assert summary.loc["baseline"].success_pct_mean == pytest.approx(50.0)
     one = over_seeds(rows[rows.seed == 0]).set_index("method").loc["guided"]
     assert (one.r_agent_std, one.r_agent_ci_low, one.r_agent_ci_high) == (0.0, 30.0, 30.0)
+    # Pooled: the baseline's plans are 0 + 1 + 2 collision-free of 3 x 2; Wilson by hand,
+    # z = 1.96: centre (0.5 + z^2/12) / (1 + z^2/6), half z / (1 + z^2/6) sqrt(1/24 + z^2/144).
+    baseline = summary.loc["baseline"]
+    assert (baseline.free_plans, baseline.plans) == (3, 6)
+    z = 1.959964
+    centre, half = (
+        (0.5 + z * z / 12) / (1 + z * z / 6),
+        z / (1 + z * z / 6) * np.sqrt(1 / 24 + z * z / 144),
+    )
+    assert baseline.free_ci_low == pytest.approx(100 * (centre - half), abs=1e-4)  # 18.8 %
+    assert baseline.free_ci_high == pytest.approx(100 * (centre + half), abs=1e-4)  # 81.2 %
+    assert (guided.free_plans, guided.free_ci_high) == (6, 100.0)
 
 
 def test_the_study_takes_the_profiles_settings_of_the_retrained_stages():

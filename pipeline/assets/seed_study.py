@@ -191,7 +191,7 @@ def check_one_profile(seeds: dict[int, SeedEntry]) -> None:
 
 @dg.asset(
     key=[PREFIX, "summary"],
-    code_version="1",
+    code_version="2",  # 2: the collision-free plans pooled over seeds, with their interval
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
     owners=["team:mrdiff"],
@@ -224,6 +224,10 @@ def seed_study_summary(context: dg.AssetExecutionContext, mlflow: MlflowTracking
             for r in summary.itertuples()
             for name in ("r_agent", "r_obs", "r_agent_delta", "success_pct")
             for stat in ("mean", "std")
+        } | {
+            f"{r.scenario}.{r.method}.{name}": getattr(r, name)
+            for r in summary.itertuples()
+            for name in ("free_plans", "plans", "free_ci_low", "free_ci_high")
         }
         log(0, flat)
         figures = {
