@@ -31,17 +31,12 @@ sys.path.insert(0, str(Path(__file__).parent))  # the sibling benchmarks' helper
 
 
 def mappo_child(rows: int) -> dict:
-    from mrdiff.rl.mappo import MappoConfig, train_mappo
+    from subnormals import short_mappo_config
 
-    config = MappoConfig()
-    config = dataclasses.replace(
-        config,
-        ppo=dataclasses.replace(config.ppo, total_steps=rows),
-        eval_episodes=8,
-        eval_team_sizes=(),
-    )
+    from mrdiff.rl.mappo import train_mappo
+
     begin = time.perf_counter()
-    train_mappo(config)
+    train_mappo(short_mappo_config(rows))
     return {"seconds": time.perf_counter() - begin}
 
 
@@ -59,18 +54,9 @@ def diffusion_child(epochs: int) -> dict:
 
 
 def plans_child(threads: int, plans: int, methods: list[str], save: str) -> dict:
-    from coordination_scale import batch_config, latest_models, profile_config
+    from subnormals import team16_plans
 
-    from mrdiff.planning import load_scenario, plan_scenario
-
-    model, critic = latest_models()
-    scenario = load_scenario("team16")
-    config = batch_config(profile_config(methods), methods, plans, 0)
-    config = dataclasses.replace(config, attempts=1, torch_threads=threads)
-    plan_scenario(model, critic, scenario, batch_config(config, methods, 1, 0))  # warm-up
-    begin = time.perf_counter()
-    table = plan_scenario(model, critic, scenario, config)
-    seconds = time.perf_counter() - begin
+    seconds, table = team16_plans(methods, plans, threads)
     table.to_parquet(save)
     return {"seconds": seconds}
 

@@ -43,37 +43,52 @@ def neighbourhood_seconds(states: int, rounds: int = 10) -> float:
     return seconds
 
 
-def mappo_seconds(rows: int, save: str) -> float:
-    from mrdiff.rl.mappo import MappoConfig, train_mappo
+def short_mappo_config(rows: int):
+    """The profile's MAPPO settings for `rows` rows, with a short evaluation."""
+    from mrdiff.rl.mappo import MappoConfig
 
     config = MappoConfig()
-    config = dataclasses.replace(
+    return dataclasses.replace(
         config,
         ppo=dataclasses.replace(config.ppo, total_steps=rows),
         eval_episodes=8,
         eval_team_sizes=(),
     )
+
+
+def mappo_seconds(rows: int, save: str) -> float:
+    from mrdiff.rl.mappo import train_mappo
+
     begin = time.perf_counter()
-    stored = train_mappo(config)
+    stored = train_mappo(short_mappo_config(rows))
     seconds = time.perf_counter() - begin
     torch.save({"critic": stored["critic_state_dict"], "actor": stored["actor_state_dict"]}, save)
     return seconds
 
 
-def plans_seconds(repeats: int, save: str) -> float:
-    """Seconds of `repeats` guided_profiled plans of team16 (attempts 1), plans saved."""
+def team16_plans(methods: list[str], repeats: int, threads: int | None = None):
+    """(seconds, plan table) of `repeats` plans of each of methods on team16 in one batch
+    (attempts 1, the profile's settings, `threads` torch threads or the profile's), after a
+    one-plan warm-up, on the latest diffusion_checkpoint and mappo_critic of the home."""
     from coordination_scale import batch_config, latest_models, profile_config
 
     from mrdiff.planning import load_scenario, plan_scenario
 
     model, critic = latest_models()
-    method, scenario = "guided_profiled", load_scenario("team16")
-    config = batch_config(profile_config([method]), [method], repeats, 0)
+    scenario = load_scenario("team16")
+    config = batch_config(profile_config(methods), methods, repeats, 0)
     config = dataclasses.replace(config, attempts=1)
-    plan_scenario(model, critic, scenario, batch_config(config, [method], 1, 0))  # warm-up
+    if threads is not None:
+        config = dataclasses.replace(config, torch_threads=threads)
+    plan_scenario(model, critic, scenario, batch_config(config, methods, 1, 0))  # warm-up
     begin = time.perf_counter()
     plans = plan_scenario(model, critic, scenario, config)
-    seconds = time.perf_counter() - begin
+    return time.perf_counter() - begin, plans
+
+
+def plans_seconds(repeats: int, save: str) -> float:
+    """Seconds of `repeats` guided_profiled plans of team16 (attempts 1), plans saved."""
+    seconds, plans = team16_plans(["guided_profiled"], repeats)
     torch.save(torch.tensor(plans[["x", "y"]].to_numpy()), save + ".plans")
     return seconds
 
