@@ -26,6 +26,7 @@ from pathlib import Path
 import dagster as dg
 import yaml
 
+from pipeline.assets.planning import GuidedPlansConfig
 from pipeline.assets.seed_study import (
     PREFIX,
     SEED_ASSETS,
@@ -60,7 +61,8 @@ def study_run_config(profile: dict, plans: int | None = None) -> dict:
     if plans is not None:
         planning = dict(run.get(f"{PREFIX}__guided_plans", {}).get("config", {}))
         planning["success_repeats"] = plans
-        planning["repeats"] = min(planning.get("repeats", plans), plans)
+        default = GuidedPlansConfig.model_fields["repeats"].default  # when the profile omits it
+        planning["repeats"] = min(planning.get("repeats", default), plans)
         run[f"{PREFIX}__guided_plans"] = {"config": planning}
     return {"ops": run}
 

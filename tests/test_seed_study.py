@@ -96,6 +96,9 @@ def test_plans_sets_every_methods_joint_plans_and_caps_the_paired_repeats():
     planning = study_run_config(profile, plans=20)["ops"]["seed_study__guided_plans"]["config"]
     assert (planning["repeats"], planning["success_repeats"]) == (10, 20)
     assert profile["ops"]["guided_plans"]["config"]["success_repeats"] == 50  # not mutated
+    # A profile that leaves repeats to the default (10) keeps it when plans is larger.
+    bare = study_run_config({"ops": {}}, plans=20)["ops"]["seed_study__guided_plans"]["config"]
+    assert (bare["repeats"], bare["success_repeats"]) == (10, 20)
 
 
 def test_plans_below_one_is_refused_with_the_value():
