@@ -180,3 +180,20 @@ def test_set_training_stores_a_set_critic_that_reloads(trained):
     assert len(result["goal_distance"]) == 3 and len(result["trace"][0][0]) == 3
     with pytest.raises(ValueError, match="cannot evaluate 8"):
         evaluate_formation(agent, MappoConfig(critic="joint"), n_agents=8)
+
+
+def test_the_initial_weights_do_not_follow_the_process_thread_count():
+    # Torch's orthogonal init (a QR) gives other bits at 1 and 2 threads; MAPPO builds its
+    # agent at its own thread count, so the process's count must change no weight.
+    one_update = dataclasses.replace(SMALL, ppo=dataclasses.replace(SMALL.ppo, total_steps=1))
+    previous = torch.get_num_threads()
+    try:
+        states = []
+        for threads in (2, 1):
+            torch.set_num_threads(threads)
+            states.append(train_mappo(one_update))
+    finally:
+        torch.set_num_threads(previous)
+    for part in ("critic_state_dict", "actor_state_dict"):
+        for name, tensor in states[0][part].items():
+            assert torch.equal(tensor, states[1][part][name]), f"{part}.{name}"

@@ -24,6 +24,7 @@ import torch
 
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
+from mrdiff.numerics import torch_threads
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
 from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
@@ -337,7 +338,10 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
     set critic logs, instead of each robot, each team size's final formation error over the
     last WINDOW episodes per size ("formation_error_n<size>").
     """
-    rows, agent = _rows_and_agent(config)
+    # Built at the stage's thread count: torch's orthogonal init (a QR) gives other bits at
+    # another count, so the process's count would choose the initial weights.
+    with torch_threads(config.ppo.torch_threads):
+        rows, agent = _rows_and_agent(config)
     curves: dict[str, list] = {
         "step": [],
         "rolling_success": [],
