@@ -117,7 +117,7 @@ def epoch_time(model: TrajectoryDiffusion, n_traj: int, batches: int) -> tuple[f
     """Seconds per training step (`train_step`, the step train_diffusion takes, EMA included)
     and per epoch."""
     cfg = model.config
-    optimizer = torch.optim.Adam(model.model.parameters(), lr=cfg.learning_rate, foreach=True)
+    optimizer = torch.optim.Adam(model.model.parameters(), lr=cfg.learning_rate, fused=True)
     ema = copy.deepcopy(model.model).requires_grad_(False)
     x0 = torch.rand(cfg.batch_size, model.length, model.state_dim) * 2 - 1
     cond = torch.rand(cfg.batch_size, 4) * 2 - 1

@@ -36,6 +36,9 @@ PAIR_FEATURES = 4 * len(RBF_CENTRES)
 """Per robot: sum_j rbf, rbf * direction x, rbf * direction y, rbf * closing speed."""
 _MIN_DISTANCE_SQ = 1e-6
 """Added under the square root: the distance stays differentiable where two robots meet."""
+_EXP_FLOOR = -87.33
+"""The basis's exponent is clamped here: exp of less (a result below float32's smallest
+normal, pairs over 6.5 m apart) takes x86's slow path, 18x slower, for a basis of ~0."""
 
 
 class SetValueNet(nn.Module):
@@ -83,19 +86,55 @@ class SetValueNet(nn.Module):
 
     def _neighbourhood(self, position, velocity, present) -> torch.Tensor:
         """[..., M, PAIR_FEATURES]: radial-basis features summed over the other robots."""
+        m = present.shape[-1]
+        others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
+        return _Neighbourhood.apply(position, velocity, others, self.centres).flatten(-2)
+
+
+class _Neighbourhood(torch.autograd.Function):
+    """sum_j basis_ijk * (1, u_ij, closing_ij)_f * others_ij -> [..., i, f, k], with its
+    gradient in positions and velocities written out.
+
+    The pair tensors [..., i, j, K] are the guide's cost at 16 robots; autograd kept a dozen
+    of them and passed over them twice as often. Here the forward makes the basis once and
+    the backward reads it, z and the pair terms: two batched matmuls and three passes.
+    """
+
+    @staticmethod
+    def forward(ctx, position, velocity, others, centres):
         offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
         distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
         direction = offset / distance[..., None]
-        closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
-        m = present.shape[-1]
-        others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
-        scaled = (distance[..., None] - self.centres) / RBF_WIDTH
-        basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
-        # Per pair (1, direction x, direction y, closing speed), masked, summed against the
-        # basis over j in one contraction.
-        pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
-        summed = torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None])
-        return summed.flatten(-2)
+        relative = velocity[..., None, :, :] - velocity[..., :, None, :]
+        closing = -(relative * direction).sum(-1)
+        z = (distance / RBF_WIDTH)[..., None] - centres / RBF_WIDTH  # [..., i, j, K]
+        basis = torch.exp(z.square().neg_().clamp_min_(_EXP_FLOOR))
+        # Per pair (1, direction x, direction y, closing speed), masked: [..., i, j, 4].
+        pair = torch.cat(
+            [others[..., None], direction * others[..., None], (closing * others)[..., None]], -1
+        )
+        if any(ctx.needs_input_grad[:2]):
+            ctx.save_for_backward(basis, z, pair, direction, distance, relative, others)
+        return pair.transpose(-1, -2) @ basis  # [..., i, 4, K]
+
+    @staticmethod
+    def backward(ctx, grad):
+        basis, z, pair, direction, distance, relative, others = ctx.saved_tensors
+        grad_pair = basis @ grad.transpose(-1, -2)  # [..., i, j, 4]
+        grad_basis = (pair @ grad).mul_(basis).mul_(z)  # times d basis / d z over -2
+        grad_distance = grad_basis.sum(-1) * (-2.0 / RBF_WIDTH)
+        grad_closing = grad_pair[..., 3] * others
+        grad_direction = (
+            grad_pair[..., 1:3] * others[..., None] - grad_closing[..., None] * relative
+        )
+        grad_relative = -grad_closing[..., None] * direction
+        # direction = offset / distance: its gradient is projected off the direction.
+        along = (grad_direction * direction).sum(-1, keepdim=True)
+        grad_offset = (grad_direction - along * direction) / distance[..., None]
+        grad_offset = grad_offset + grad_distance[..., None] * direction
+        grad_position = grad_offset.sum(-3) - grad_offset.sum(-2)  # p_j gains, p_i loses
+        grad_velocity = grad_relative.sum(-3) - grad_relative.sum(-2)
+        return grad_position, grad_velocity, None, None
 
 
 class SetCritic(nn.Module):

@@ -1,6 +1,7 @@
 """The set critic: any team size, order-free, padding-free, and its training rows."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -76,6 +77,46 @@ def test_the_neighbourhood_of_two_robots_by_hand(critic):
         np.testing.assert_allclose(row[k : 2 * k], direction * basis, atol=1e-5)  # x
         np.testing.assert_allclose(row[2 * k : 3 * k], 0.0, atol=1e-6)  # y
         np.testing.assert_allclose(row[3 * k :], 0.2 * basis, atol=1e-5)  # closing speed
+
+
+def autograd_neighbourhood(position, velocity, present, centres):
+    """The features as plain autograd computes them: the reference of the written gradient."""
+    offset = position[..., None, :, :] - position[..., :, None, :]
+    distance = (offset.square().sum(-1) + 1e-6).sqrt()
+    direction = offset / distance[..., None]
+    closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+    others = present[..., None, :] * (1 - torch.eye(present.shape[-1], dtype=present.dtype))
+    basis = torch.exp(-(((distance[..., None] - centres) / RBF_WIDTH) ** 2))
+    pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
+    return torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None]).flatten(-2)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_the_written_gradient_of_the_neighbourhood_is_autograds(critic, dtype):
+    g = torch.Generator().manual_seed(3)
+    position = (torch.randn(3, 5, 6, 2, generator=g, dtype=dtype) * 2).requires_grad_(True)
+    with torch.no_grad():
+        position[0, 0, 0] += 9.0  # one robot out of everyone's basis
+        position[1, 1, 2] = position[1, 1, 3]  # two robots on one spot
+    velocity = torch.randn(3, 5, 6, 2, generator=g, dtype=dtype).requires_grad_(True)
+    present = torch.ones(3, 5, 6, dtype=dtype)
+    present[2, :, 4:] = 0  # a padded team
+    weights = torch.randn(3, 5, 6, 32, generator=g, dtype=dtype)
+    net = critic.net.to(dtype)
+    try:
+        results = []
+        reference = functools.partial(autograd_neighbourhood, centres=net.centres)
+        for features in (net._neighbourhood, reference):
+            value = features(position, velocity, present)
+            results.append(
+                (value, *torch.autograd.grad((value * weights).sum(), (position, velocity)))
+            )
+    finally:
+        critic.net.float()
+    tolerance = {"rtol": 1e-10, "atol": 1e-12} if dtype == torch.float64 else {}
+    for written, reference in zip(*results, strict=True):
+        torch.testing.assert_close(written, reference, **tolerance)
+    assert results[0][1][0, 0, 0].abs().max() < 1e-12  # the far robot feels no one
 
 
 def test_team_state_shares_the_joint_states_own_features():
