@@ -85,10 +85,27 @@ class SetValueNet(nn.Module):
         return out[..., 0].sum(-1) / count.squeeze(-1).clamp_min(1.0) + out[..., 1].sum(-1)
 
     def _neighbourhood(self, position, velocity, present) -> torch.Tensor:
-        """[..., M, PAIR_FEATURES]: radial-basis features summed over the other robots."""
+        """[..., M, PAIR_FEATURES]: radial-basis features summed over the other robots.
+
+        With a gradient to take in positions or velocities (the guide), the written gradient
+        of `_Neighbourhood`; without (MAPPO's training, evaluation), plain autograd ops, whose
+        rounding MAPPO's weights were trained with: the written forward rounds otherwise and
+        sent MAPPO's training elsewhere (docs/decisions.md)."""
         m = present.shape[-1]
         others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
-        return _Neighbourhood.apply(position, velocity, others, self.centres).flatten(-2)
+        if torch.is_grad_enabled() and (position.requires_grad or velocity.requires_grad):
+            return _Neighbourhood.apply(position, velocity, others, self.centres).flatten(-2)
+        offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
+        distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
+        direction = offset / distance[..., None]
+        closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+        scaled = (distance[..., None] - self.centres) / RBF_WIDTH
+        basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
+        # Per pair (1, direction x, direction y, closing speed), masked, summed against the
+        # basis over j in one contraction.
+        pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
+        summed = torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None])
+        return summed.flatten(-2)
 
 
 class _Neighbourhood(torch.autograd.Function):

@@ -105,12 +105,15 @@ def test_the_written_gradient_of_the_neighbourhood_is_autograds(critic, dtype):
     net = critic.net.to(dtype)
     try:
         results = []
-        reference = functools.partial(autograd_neighbourhood, centres=net.centres)
-        for features in (net._neighbourhood, reference):
+        plain_autograd = functools.partial(autograd_neighbourhood, centres=net.centres)
+        for features in (net._neighbourhood, plain_autograd):
             value = features(position, velocity, present)
             results.append(
                 (value, *torch.autograd.grad((value * weights).sum(), (position, velocity)))
             )
+        with torch.no_grad():  # no gradient to take (MAPPO): autograd's ops, to the bit
+            plain = net._neighbourhood(position, velocity, present)
+            assert torch.equal(plain, plain_autograd(position, velocity, present))
     finally:
         critic.net.float()
     tolerance = {"rtol": 1e-10, "atol": 1e-12} if dtype == torch.float64 else {}
