@@ -83,6 +83,8 @@ bench: install
 	$(PY) benchmarks/ppo_reference.py
 	$(PY) benchmarks/diffusion_speed.py
 	$(PY) benchmarks/hardware_limit.py
+	$(PY) benchmarks/training_step.py
+	$(PY) benchmarks/critic_speed.py
 	$(PY) benchmarks/subnormals.py --mappo 200000
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
@@ -95,3 +97,4 @@ bench: install
 	$(PY) benchmarks/team_tradeoff.py   # needs lambda_sweep_summary (make sweep)
 	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans
 	$(PY) benchmarks/coordination_scale.py   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) benchmarks/guide_gradient.py   # needs diffusion_checkpoint and the set mappo_critic

@@ -1,13 +1,14 @@
-"""The set critic's pair features: today's einsum against the same sums written as products.
+"""The set critic's pair features: its contraction against the same sums written as products.
 
 `SetValueNet._neighbourhood` contracts the radial basis [..., i, j, 8] with the pair terms
-(1, direction x, direction y, closing speed) [..., i, j, 4] over j with one einsum, which
-torch runs as batched 4 x 16 by 16 x 8 matmuls. The variant here weights the basis by each
-term and sums over j. Both in one process, 2 threads, subnormals flushed as the stages do:
-the seconds of the features and their gradient for --states team states of each --sizes
-team, their ratio, and the largest difference of the features and of the gradient (the sums
-run in another order, so the variant would change plans' digits). The last line printed is
-one JSON object.
+(1, direction x, direction y, closing speed) [..., i, j, 4] over j as batched 4 x 16 by
+16 x 8 matmuls (an einsum without a gradient to take; with one, as here, the written
+gradient of `_Neighbourhood`, whose forward is one batched matmul). The variant here
+weights the basis by each term and sums over j under autograd. Both in one process, 2
+threads, subnormals flushed as the stages do: the seconds of the features and their
+gradient for --states team states of each --sizes team, their ratio, and the largest
+difference of the features and of the gradient (the sums run in another order, so the
+variant would change plans' digits). The last line printed is one JSON object.
 
 Run: .venv/bin/python benchmarks/critic_pairs.py [--states 1760] [--sizes 4 16 32]
 """
