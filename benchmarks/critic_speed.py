@@ -22,7 +22,7 @@ import time
 import torch
 
 from mrdiff.critic import trajectory_value
-from mrdiff.set_critic import _MIN_DISTANCE_SQ, RBF_WIDTH, SetCritic, SetValueNet
+from mrdiff.set_critic import SetCritic, SetValueNet, plain_neighbourhood
 
 HORIZON = 176
 
@@ -38,16 +38,8 @@ def seconds(step, runs: int) -> float:
 
 def reference_neighbourhood(net: SetValueNet, position, velocity, present) -> torch.Tensor:
     """The same [..., M, 32] features as net._neighbourhood, differentiated by autograd."""
-    offset = position[..., None, :, :] - position[..., :, None, :]
-    distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
-    direction = offset / distance[..., None]
-    closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
-    m = present.shape[-1]
-    others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))
-    scaled = (distance[..., None] - net.centres) / RBF_WIDTH
-    basis = torch.exp(-scaled * scaled)
-    pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
-    return torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None]).flatten(-2)
+    others = present[..., None, :] * (1 - torch.eye(present.shape[-1], dtype=present.dtype))
+    return plain_neighbourhood(position, velocity, others, net.centres)
 
 
 def exp_seconds(low: float, high: float) -> float:

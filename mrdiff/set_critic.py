@@ -26,7 +26,7 @@ from torch import nn
 
 from mrdiff.joint_state import TEAM_FEATURES, team_state
 
-__all__ = ["SetValueNet", "SetCritic", "RBF_CENTRES", "PAIR_FEATURES"]
+__all__ = ["SetValueNet", "SetCritic", "RBF_CENTRES", "PAIR_FEATURES", "plain_neighbourhood"]
 
 RBF_CENTRES = tuple(float(c) for c in np.linspace(0.0, 3.0, 8))
 """Distances (m) of the radial basis; 3 m covers the 0.75 m penalty shell and two places."""
@@ -95,17 +95,22 @@ class SetValueNet(nn.Module):
         others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
         if torch.is_grad_enabled() and (position.requires_grad or velocity.requires_grad):
             return _Neighbourhood.apply(position, velocity, others, self.centres).flatten(-2)
-        offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
-        distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
-        direction = offset / distance[..., None]
-        closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
-        scaled = (distance[..., None] - self.centres) / RBF_WIDTH
-        basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
-        # Per pair (1, direction x, direction y, closing speed), masked, summed against the
-        # basis over j in one contraction.
-        pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
-        summed = torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None])
-        return summed.flatten(-2)
+        return plain_neighbourhood(position, velocity, others, self.centres)
+
+
+def plain_neighbourhood(position, velocity, others, centres) -> torch.Tensor:
+    """[..., M, PAIR_FEATURES] in plain autograd ops: forward-only calls take it, and it is
+    the reference the written gradient is measured against (benchmarks/critic_speed.py)."""
+    offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
+    distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
+    direction = offset / distance[..., None]
+    closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+    scaled = (distance[..., None] - centres) / RBF_WIDTH
+    basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
+    # Per pair (1, direction x, direction y, closing speed), masked, summed against the
+    # basis over j in one contraction.
+    pair = torch.stack([torch.ones_like(closing), *direction.unbind(-1), closing], dim=-1)
+    return torch.einsum("...ijk,...ijf->...ifk", basis, pair * others[..., None]).flatten(-2)
 
 
 class _Neighbourhood(torch.autograd.Function):
