@@ -22,15 +22,13 @@ import time
 import torch
 
 from mrdiff.numerics import flush_subnormals
-from mrdiff.set_critic import _MIN_DISTANCE_SQ, RBF_WIDTH, SetValueNet
+from mrdiff.set_critic import RBF_WIDTH, SetValueNet, pair_geometry
 
 
 def as_products(net: SetValueNet, position, velocity, present) -> torch.Tensor:
     """The same [..., M, 32] features as net._neighbourhood, summed as products over j."""
-    offset = position[..., None, :, :] - position[..., :, None, :]
-    distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
-    direction = offset / distance[..., None]
-    closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+    distance, direction, relative = pair_geometry(position, velocity)
+    closing = -(relative * direction).sum(-1)
     m = present.shape[-1]
     others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))
     scaled = (distance[..., None] - net.centres) / RBF_WIDTH

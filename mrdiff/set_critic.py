@@ -26,7 +26,14 @@ from torch import nn
 
 from mrdiff.joint_state import TEAM_FEATURES, team_state
 
-__all__ = ["SetValueNet", "SetCritic", "RBF_CENTRES", "PAIR_FEATURES", "plain_neighbourhood"]
+__all__ = [
+    "SetValueNet",
+    "SetCritic",
+    "RBF_CENTRES",
+    "PAIR_FEATURES",
+    "pair_geometry",
+    "plain_neighbourhood",
+]
 
 RBF_CENTRES = tuple(float(c) for c in np.linspace(0.0, 3.0, 8))
 """Distances (m) of the radial basis; 3 m covers the 0.75 m penalty shell and two places."""
@@ -38,7 +45,7 @@ _MIN_DISTANCE_SQ = 1e-6
 """Added under the square root: the distance stays differentiable where two robots meet."""
 _EXP_FLOOR = -87.33
 """The basis's exponent is clamped here: exp of less (a result below float32's smallest
-normal, pairs over 6.5 m apart) takes x86's slow path, 18x slower, for a basis of ~0."""
+normal, pairs over 6.5 m apart) takes x86's slow path, 11-18x slower, for a basis of ~0."""
 
 
 class SetValueNet(nn.Module):
@@ -98,13 +105,20 @@ class SetValueNet(nn.Module):
         return plain_neighbourhood(position, velocity, others, self.centres)
 
 
+def pair_geometry(position, velocity):
+    """Per pair i, j of [..., M, 2] positions and velocities: the distance [..., i, j], the
+    unit direction from i to j and the velocity of j relative to i [..., i, j, 2]."""
+    offset = position[..., None, :, :] - position[..., :, None, :]  # p_j - p_i
+    distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
+    direction = offset / distance[..., None]
+    return distance, direction, velocity[..., None, :, :] - velocity[..., :, None, :]
+
+
 def plain_neighbourhood(position, velocity, others, centres) -> torch.Tensor:
     """[..., M, PAIR_FEATURES] in plain autograd ops: forward-only calls take it, and it is
     the reference the written gradient is measured against (benchmarks/critic_speed.py)."""
-    offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
-    distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
-    direction = offset / distance[..., None]
-    closing = -((velocity[..., None, :, :] - velocity[..., :, None, :]) * direction).sum(-1)
+    distance, direction, relative = pair_geometry(position, velocity)
+    closing = -(relative * direction).sum(-1)
     scaled = (distance[..., None] - centres) / RBF_WIDTH
     basis = torch.exp(-scaled * scaled)  # [..., i, j, K]
     # Per pair (1, direction x, direction y, closing speed), masked, summed against the
@@ -124,10 +138,7 @@ class _Neighbourhood(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, position, velocity, others, centres):
-        offset = position[..., None, :, :] - position[..., :, None, :]  # [..., i, j, 2]: p_j - p_i
-        distance = (offset.square().sum(-1) + _MIN_DISTANCE_SQ).sqrt()
-        direction = offset / distance[..., None]
-        relative = velocity[..., None, :, :] - velocity[..., :, None, :]
+        distance, direction, relative = pair_geometry(position, velocity)
         closing = -(relative * direction).sum(-1)
         z = (distance / RBF_WIDTH)[..., None] - centres / RBF_WIDTH  # [..., i, j, K]
         basis = torch.exp(z.square().neg_().clamp_min_(_EXP_FLOOR))
@@ -135,8 +146,7 @@ class _Neighbourhood(torch.autograd.Function):
         pair = torch.cat(
             [others[..., None], direction * others[..., None], (closing * others)[..., None]], -1
         )
-        if any(ctx.needs_input_grad[:2]):
-            ctx.save_for_backward(basis, z, pair, direction, distance, relative, others)
+        ctx.save_for_backward(basis, z, pair, direction, distance, relative, others)
         return pair.transpose(-1, -2) @ basis  # [..., i, 4, K]
 
     @staticmethod

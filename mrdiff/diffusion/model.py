@@ -501,8 +501,8 @@ def train_diffusion(
         ema = copy.deepcopy(model.model).requires_grad_(False)
         x0, goals = model.normalise(data), torch.tensor(pairs)
         cond = model.condition(goals[:, :2], goals[:, 2:])
-        # fused: one kernel over every tensor (CPU's default loops over them), 7 % of a
-        # step faster; weights within 1e-7 of the loop's after 60 steps (docs/decisions.md).
+        # fused: one kernel over every tensor (CPU's default loops over them), a step 1.11x
+        # faster; weights within 4e-7 of the loop's after 92 steps (docs/decisions.md).
         optimizer = torch.optim.Adam(model.model.parameters(), lr=config.learning_rate, fused=True)
         generator = torch.Generator().manual_seed(config.seed)
         step, per_epoch, start = 0, [], time.perf_counter()
