@@ -85,6 +85,7 @@ bench: install
 	$(PY) benchmarks/hardware_limit.py
 	$(PY) benchmarks/training_step.py
 	$(PY) benchmarks/critic_speed.py
+	$(PY) benchmarks/sampling_call.py
 	$(PY) benchmarks/subnormals.py --mappo 200000
 	$(PY) benchmarks/mappo_speed.py
 	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
@@ -98,3 +99,5 @@ bench: install
 	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans
 	$(PY) benchmarks/coordination_scale.py   # needs diffusion_checkpoint and the set mappo_critic
 	$(PY) benchmarks/guide_gradient.py   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) benchmarks/sampling_steps.py   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) benchmarks/replan_stored.py   # needs a make run's guided_plans

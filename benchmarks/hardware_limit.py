@@ -4,10 +4,11 @@ From code with the paper profile (configs/paper.yaml), no checkpoint: the sustai
 torch conv1d and mm at the U-Net's shapes (--threads threads); the U-Net's and the set critic's
 FLOPs, counted with torch.utils.flop_counter (matmuls and convs only); from them the lower
 bounds of a training epoch and of 4- and 16-robot plans (guided: plus the critic's value and
-gradient on the guided steps); the achieved times (the epoch extrapolated from --train-batches
-real training steps on random data, one plan each with untrained weights) and their ratios to
-the bound; MuJoCo's raw mj_step and batched physics against FormationVecEnv.step in
-agent-steps/s. The last line printed is one JSON object.
+gradient on the guided steps; also guided on 32 strided steps, `sampling_steps`); the
+achieved times (the epoch extrapolated from --train-batches real training steps on random
+data, one plan each with untrained weights) and their ratios to the bound; MuJoCo's raw
+mj_step and batched physics against FormationVecEnv.step in agent-steps/s. The last line
+printed is one JSON object.
 
 Run: .venv/bin/python benchmarks/hardware_limit.py [--threads 2]   (--quick: a smoke run)
 """
@@ -38,6 +39,7 @@ from mrdiff.set_critic import SetCritic
 
 PAPER = Path(__file__).resolve().parents[1] / "configs" / "paper.yaml"
 TEAMS = (4, 16)
+FAST_STEPS = 32  # sampling_steps of the strided sampler timed beside the full one
 
 
 def paper_profile() -> tuple[DiffusionConfig, int, int]:
@@ -129,8 +131,11 @@ def epoch_time(model: TrajectoryDiffusion, n_traj: int, batches: int) -> tuple[f
     return per_step, per_step * -(-n_traj // cfg.batch_size)
 
 
-def plan_time(model: TrajectoryDiffusion, n: int, guidance: GuidanceConfig | None, rng) -> float:
-    """Seconds of one plan of n robots between random starts and goals in [-10, 10]^2."""
+def plan_time(
+    model: TrajectoryDiffusion, n: int, guidance: GuidanceConfig | None, rng, steps=None
+) -> float:
+    """Seconds of one plan of n robots between random starts and goals in [-10, 10]^2, on
+    `steps` sampling steps (None: all); the sampler's network is built before the clock."""
     starts, goals = (torch.tensor(rng.uniform(-10, 10, (n, 2)), dtype=torch.float32) for _ in "sg")
     target, guide = goals.mean(0), None
     if guidance is not None:
@@ -139,8 +144,9 @@ def plan_time(model: TrajectoryDiffusion, n: int, guidance: GuidanceConfig | Non
             model, guidance, n_robots=n, critic=critic, target=target, offsets=goals - target
         )
     flush_subnormals()  # as guided_plans samples
+    model.sample(starts, goals, seed=0, steps=1)  # traces the sampler's network, once
     start = time.perf_counter()
-    model.sample(starts, goals, seed=0, guide=guide)
+    model.sample(starts, goals, seed=0, guide=guide, steps=steps)
     return time.perf_counter() - start
 
 
@@ -200,6 +206,8 @@ def main() -> None:
     model = TrajectoryDiffusion(config, horizon, torch.full((2,), -12.0), torch.full((2,), 12.0))
     guidance = GuidanceConfig(ascent_steps=args.ascent_steps)  # the paper profile's otherwise
     steps, guided_steps = config.n_steps, round(guidance.window * config.n_steps)
+    fast = min(FAST_STEPS, steps)  # the strided sampler's steps, of which these are guided
+    fast_guided = int((model.sampling_times(fast) < guided_steps).sum())
 
     with torch.no_grad():
         calls = shapes(config, model.length)
@@ -225,6 +233,8 @@ def main() -> None:
         work[f"plan{n}"] = steps * unet_flops(model, n, backward=False)
         per_ascent[n] = critic_flops(model, SetCritic(), n)
         work[f"guided{n}"] = work[f"plan{n}"] + guided_steps * args.ascent_steps * per_ascent[n]
+        work[f"fast{n}"] = work[f"plan{n}"] * fast / steps
+        work[f"fast{n}"] += fast_guided * args.ascent_steps * per_ascent[n]
     print(
         f"SetCritic value + gradient over {horizon} states, MFLOP: "
         + ", ".join(f"{per_ascent[n] / 1e6:.2f} at {n} robots" for n in TEAMS)
@@ -236,10 +246,12 @@ def main() -> None:
     for n in TEAMS:
         achieved[f"plan{n}"] = plan_time(model, n, None, rng)
         achieved[f"guided{n}"] = plan_time(model, n, guidance, rng)
+        achieved[f"fast{n}"] = plan_time(model, n, guidance, rng, fast)
     labels = {
         "epoch": f"training epoch ({n_traj} trajectories, batch {b})",
         **{f"plan{n}": f"{n}-robot plan, unguided, {steps} steps" for n in TEAMS},
         **{f"guided{n}": f"{n}-robot plan, guided (untrained critic)" for n in TEAMS},
+        **{f"fast{n}": f"{n}-robot plan, guided, {fast} steps" for n in TEAMS},
     }
     bound = {key: work[key] / (best * 1e9) for key in labels}
     ratio = {key: achieved[key] / bound[key] for key in labels}

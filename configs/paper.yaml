@@ -83,6 +83,7 @@ ops:
       success_repeats: 50         # the collision-free rate of success_methods is over 50 plans
       success_methods: [collision_cost, collision_cost_profiled, guided_profiled]
       attempts: 3                 # a plan that is not collision-free is sampled again, 3 in all
+      sampling_steps: 0           # 0: every one of the model's 256 steps, as the paper samples
       retried_methods: [collision_cost_profiled]   # the best method (docs/decisions.md)
       guidance_scale: 0.005      # chosen by `make sweep` on ring, convoy, convoy8, convoy16
       guidance_window: 0.25

@@ -262,6 +262,11 @@ class PlanningConfig:
     ~7 s, and the validation ranks by both, docs/decisions.md)."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
     """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
+    sampling_steps: int | None = None
+    """DDPM steps a plan takes, evenly spaced over the model's n_steps with the schedule
+    respaced to them (`TrajectoryDiffusion.sampling_times`); None: all n_steps (the paper's
+    256). Fewer steps plan proportionally faster, and the guides act on fewer steps: the
+    paper profile keeps all (docs/results.md, "Fewer sampling steps")."""
     seed: int = 0
     torch_threads: int = 2
 
@@ -277,6 +282,11 @@ class PlanningConfig:
         outside = [m for m in self.retried_methods if m not in METHODS]
         if outside:
             raise ValueError(f"retried_methods must be of {METHODS}, got {outside}")
+        if self.sampling_steps is not None and self.sampling_steps < 1:
+            raise ValueError(
+                f"sampling_steps must be >= 1 or None (all the model's steps), got "
+                f"{self.sampling_steps}"
+            )
         if self.attempts < 1:
             raise ValueError(f"attempts must be >= 1 (1: a single sample), got {self.attempts}")
         if self.success_repeats < self.repeats:
@@ -343,6 +353,7 @@ def plan_scenario(
     re-timing share one sample (their plan seconds include it)."""
     maze = maze or load_maze(scenario.maze)
     scenario.validate(maze)
+    model.sampling_times(config.sampling_steps)  # a bad step count fails before any plan
     n = scenario.n_robots
     counts = {m: config.plans_of(m) for m in config.methods}
     # Row by row, the initial noise and then each step's: a row's noise is the same however
@@ -458,6 +469,7 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             maze=maze,
             initial_noise=noise,
             step_noise=step_noise,
+            steps=config.sampling_steps,
         )
     guide = None
     if guide_config is not None:
@@ -471,7 +483,14 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             maze=maze,
             places=torch.tensor(np.stack([scenario.starts(), scenario.goals()], axis=1)),
         )
-    return model.sample(starts, goals, initial_noise=noise, step_noise=step_noise, guide=guide)
+    return model.sample(
+        starts,
+        goals,
+        initial_noise=noise,
+        step_noise=step_noise,
+        guide=guide,
+        steps=config.sampling_steps,
+    )
 
 
 def _method_retimed(plans: np.ndarray, n: int, method: str, config: PlanningConfig):

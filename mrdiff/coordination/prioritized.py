@@ -43,11 +43,12 @@ def prioritized_sample(
     maze: Maze | None,
     initial_noise: torch.Tensor,
     step_noise: torch.Tensor,
+    steps: int | None = None,
 ) -> torch.Tensor:
     """Plans [R * N, H, state] (physical units; row r * N + i is robot i of repeat r), robot
     order[k] guided away from the plans of order[:k] of its repeat; initial_noise
-    [R * N, K, state] and step_noise [T, R * N, K, state] as `TrajectoryDiffusion.sample`
-    takes them."""
+    [R * N, K, state], step_noise [T, R * N, K, state] and steps as
+    `TrajectoryDiffusion.sample` takes them."""
     if sorted(int(i) for i in order) != list(range(n_robots)):
         raise ValueError(f"order must be a permutation of 0..{n_robots - 1}, got {list(order)}")
     if len(starts) % n_robots:
@@ -56,11 +57,15 @@ def prioritized_sample(
     cond = model.condition(starts, goals)
     x = model.inpaint(initial_noise, cond)
     model.model.eval()
-    steps = model.config.n_steps
-    guided_below = round(guidance.window * steps)
-    for i, t in enumerate(reversed(range(guided_below, steps))):
-        x = model.reverse_step(x, t, cond, step_noise[i])
-    late = [(t, step_noise[steps - 1 - t]) for t in reversed(range(guided_below))]
+    times, last = model.sampling_times(steps), model.config.n_steps - 1
+    schedule, guided_below = model.sampling_schedule(times), round(guidance.window * (last + 1))
+    # (t, the step's index in the schedule, its noise), from the first step on
+    visits = [(int(t), len(times) - 1 - k, step_noise[last - t]) for k, t in enumerate(times)]
+    for t, index, noise in visits:
+        if t < guided_below:
+            break
+        x = model.reverse_step(x, t, cond, noise, None, schedule, index)
+    late = [visit for visit in visits if visit[0] < guided_below]
     repeats = len(x) // n_robots
     plans = torch.zeros(len(x), model.horizon, model.state_dim)
     done: list[int] = []
@@ -69,8 +74,8 @@ def prioritized_sample(
         fixed = plans.reshape(repeats, n_robots, *plans.shape[1:])[:, done, :, :2]
         guide = JointGuide(model, guidance, n_robots=1, maze=maze, fixed=fixed)
         mine = x[rows]
-        for t, noise in late:
-            mine = model.reverse_step(mine, t, cond[rows], noise[rows], guide)
+        for t, index, noise in late:
+            mine = model.reverse_step(mine, t, cond[rows], noise[rows], guide, schedule, index)
         plans[rows] = model.finish(mine, starts[rows], goals[rows])
         done.append(int(robot))
     return plans

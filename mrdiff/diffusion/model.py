@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Literal
@@ -199,6 +200,28 @@ class TrajectoryDiffusion:
             kernel=config.kernel,
         )
         self._velocity = [i for i, c in enumerate(config.columns) if c in _VELOCITY]
+        self._frozen: tuple[tuple, torch.jit.ScriptModule] | None = None
+
+    def sampling_network(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
+        """The U-Net traced and frozen by TorchScript, for calls without gradient: the same
+        ops, outputs equal to the module's to the bit at every batch size, without Python's
+        per-module dispatch (1.1-1.5x a call, `benchmarks/sampling_call.py`). Rebuilt when
+        the module or any of its weights changes (training, load_state_dict). A forward
+        replaced on the instance (a stub) is called as it is."""
+        if "forward" in vars(self.model):
+            return self.model
+        tensors = [*self.model.parameters(), *self.model.buffers()]
+        key = (id(self.model), *((id(tensor), tensor._version) for tensor in tensors))
+        if self._frozen is None or self._frozen[0] != key:
+            with warnings.catch_warnings():
+                # The trace drops forward's shape check: predict_noise checks x first.
+                # TorchScript is deprecated in torch 2.13; torch.compile is not equal
+                # to the bit and compiles each batch size for ~25 s (docs/decisions.md).
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                warnings.simplefilter("ignore", DeprecationWarning)
+                traced = torch.jit.trace(self.model.eval(), (x, t, cond), check_trace=False)
+                self._frozen = key, torch.jit.freeze(traced)
+        return self._frozen[1]
 
     # --- normalisation and conditioning ----------------------------------------------
 
@@ -288,6 +311,7 @@ class TrajectoryDiffusion:
         method: Literal["ddpm", "ddim"] = "ddpm",
         ddim_steps: int = 32,
         step_noise: torch.Tensor | None = None,
+        steps: int | None = None,
     ) -> torch.Tensor:
         """Trajectories [B, H, state] (physical units) from start/goal positions [B, 2].
 
@@ -295,7 +319,9 @@ class TrajectoryDiffusion:
         paired comparison); otherwise it is drawn from `seed`. step_noise [T, B, H, state]
         fixes the DDPM noise of each step, from t = T-1 down (a row's noise then does not
         depend on how many rows share the batch); otherwise it is drawn from `seed`. A
-        guide adds Sigma_t * guide(tau_t, t) to each DDPM mean.
+        guide adds Sigma_t * guide(tau_t, t) to each DDPM mean. steps: DDPM on that many
+        of the T steps, evenly spaced (`sampling_times`; None: all T); the unguided DDIM
+        sampler takes ddim_steps instead.
         """
         starts, goals = torch.as_tensor(starts).float(), torch.as_tensor(goals).float()
         generator = torch.Generator().manual_seed(seed if seed is not None else 0)
@@ -312,8 +338,13 @@ class TrajectoryDiffusion:
                 f"step_noise must be {(self.config.n_steps, *shape)}, got {tuple(step_noise.shape)}"
             )
         if method == "ddpm":
-            x = self._ddpm(x, cond, generator, guide, step_noise)
+            x = self._ddpm(x, cond, generator, guide, step_noise, steps)
         elif method == "ddim":
+            if guide is not None or steps is not None:
+                raise ValueError(
+                    "the DDIM sampler takes no guide and counts its steps in ddim_steps; for "
+                    "a guided sampler on fewer steps use method 'ddpm' with steps"
+                )
             x = self._ddim(x, cond, ddim_steps)
         else:
             raise ValueError(f"unknown method {method!r}; accepted: 'ddpm', 'ddim'")
@@ -330,7 +361,11 @@ class TrajectoryDiffusion:
     def predict_noise(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those;
         with `smoothing`, the noise of the smoothed clean plan."""
-        out = self.model(x, t, cond)
+        if torch.is_grad_enabled():
+            out = self.model(x, t, cond)
+        else:
+            self.model.check_input(x)
+            out = self.sampling_network(x, t, cond)(x, t, cond)
         if self.config.prediction == "sample":
             x0 = self._sample_from_output(out, cond)
             if self.smoother is None:
@@ -347,10 +382,35 @@ class TrajectoryDiffusion:
         x0[..., :2] = self.smoother @ x0[..., :2]
         return self.schedule.noise_from_x0(x, t, x0)
 
-    def _ddpm(self, x, cond, generator, guide: Guide | None, step_noise=None):
-        for i, t in enumerate(reversed(range(self.config.n_steps))):
+    def sampling_times(self, steps: int | None = None) -> np.ndarray:
+        """The diffusion times a DDPM sampler of `steps` steps visits, from T - 1 down to 0,
+        evenly spaced (None: all T)."""
+        total = self.config.n_steps
+        if steps is None or steps == total:
+            return np.arange(total)[::-1]
+        if not isinstance(steps, int | np.integer) or not 1 <= steps <= total:
+            raise ValueError(
+                f"sampling steps must be an int in [1, {total}] (the model's n_steps), got "
+                f"{steps!r}"
+            )
+        # From T - 1 (pure noise) down; one step is a single prediction from there.
+        return np.unique(np.linspace(total - 1, 0, steps).round().astype(int))[::-1]
+
+    def sampling_schedule(self, times: np.ndarray) -> NoiseSchedule:
+        """The schedule the steps at `times` (descending) take: the model's own when they are
+        all T, else the schedule respaced to them (`NoiseSchedule.respaced`)."""
+        if len(times) == self.config.n_steps:
+            return self.schedule
+        return self.schedule.respaced(times[::-1])
+
+    def _ddpm(self, x, cond, generator, guide: Guide | None, step_noise=None, steps=None):
+        times = self.sampling_times(steps)
+        schedule, last = self.sampling_schedule(times), self.config.n_steps - 1
+        for k, t in enumerate(times):
+            # step_noise is indexed by T - 1 - t: the noise of time t whatever steps visit it
             noise = torch.randn(x.shape, generator=generator) if step_noise is None else None
-            x = self.reverse_step(x, t, cond, step_noise[i] if noise is None else noise, guide)
+            noise = step_noise[last - t] if noise is None else noise
+            x = self.reverse_step(x, int(t), cond, noise, guide, schedule, len(times) - 1 - k)
         return x
 
     @torch.no_grad()
@@ -361,10 +421,14 @@ class TrajectoryDiffusion:
         cond: torch.Tensor,
         noise: torch.Tensor,
         guide: Guide | None = None,
+        schedule: NoiseSchedule | None = None,
+        index: int | None = None,
     ) -> torch.Tensor:
         """Algorithm 1's inner step on normalised x_t [B, H, state]: the (guided) mean
         mu + Sigma_t guide(x_t, t) plus sqrt(Sigma_t) noise, then start and goal re-inpainted.
-        A guide whose `space` is "clean" shifts the predicted clean plan instead."""
+        A guide whose `space` is "clean" shifts the predicted clean plan instead. With a
+        respaced `schedule` (`sampling_schedule`), the step is its step `index`; the network
+        and the guide see t."""
         tt = torch.full((len(x),), t, dtype=torch.long)
         eps = self.predict_noise(x, tt, cond)
         gradient, x0_guide = None, None
@@ -376,9 +440,10 @@ class TrajectoryDiffusion:
 
         elif guide is not None:
             gradient = _with_grad(guide, x, t)
-        step = self.schedule.step(
+        schedule, index = (self.schedule, t) if schedule is None else (schedule, index)
+        step = schedule.step(
             eps,
-            t,
+            index,
             x,
             noise=noise,
             guide_gradient=gradient,

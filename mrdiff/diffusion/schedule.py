@@ -50,19 +50,38 @@ class NoiseSchedule:
     def __init__(self, n_steps: int = 256, kind: ScheduleKind = "cosine"):
         if n_steps < 1:
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-        betas = _betas(kind, n_steps)
+        self.kind = kind
+        self._fill(_betas(kind, n_steps))
+
+    def respaced(self, times: np.ndarray) -> NoiseSchedule:
+        """The schedule of a sampler that visits only `times` (increasing): its step k goes
+        from abar at times[k] to abar at times[k - 1] (1 before times[0], a last step without
+        noise), so every visited step keeps its noise level and the posterior spans the
+        skipped steps (the respacing of improved DDPM). Index it by k, the network by times[k]."""
+        times = np.asarray(times)
+        if times.ndim != 1 or len(times) == 0 or times[0] < 0 or (np.diff(times) <= 0).any():
+            raise ValueError(f"times must be non-negative and increasing, got {times.tolist()}")
+        if times[-1] >= self.n_steps:
+            raise ValueError(f"times must lie below n_steps = {self.n_steps}, got {times[-1]}")
+        abar = self._abar[times]
+        out = NoiseSchedule.__new__(NoiseSchedule)
+        out.kind = self.kind
+        out._fill(1.0 - abar / np.append(1.0, abar[:-1]))
+        return out
+
+    def _fill(self, betas: np.ndarray) -> None:
+        n_steps = len(betas)
         alphas = 1.0 - betas
         abar = np.cumprod(alphas)
         abar_prev = np.append(1.0, abar[:-1])
         # Posterior q(tau_t-1 | tau_t, tau_0): its variance is the paper's Sigma_t.
         variance = betas * (1.0 - abar_prev) / (1.0 - abar)
-        self.n_steps, self.kind = n_steps, kind
+        self.n_steps, self._abar = n_steps, abar
         as32 = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
         self.betas, self.alphas = as32(betas), as32(alphas)
         self.alphas_cumprod, self.alphas_cumprod_prev = as32(abar), as32(abar_prev)
         self.sqrt_abar, self.sqrt_one_minus_abar = as32(np.sqrt(abar)), as32(np.sqrt(1 - abar))
         self.posterior_variance = as32(variance)
-        self.posterior_log_variance = as32(np.log(np.append(variance[1], variance[1:])))
         self.coef_x0 = as32(betas * np.sqrt(abar_prev) / (1.0 - abar))
         self.coef_xt = as32((1.0 - abar_prev) * np.sqrt(alphas) / (1.0 - abar))
 

@@ -137,13 +137,16 @@ class TemporalUnet(nn.Module):
         top = widths[1]
         self.final = nn.Sequential(ConvBlock(top, top, kernel), nn.Conv1d(top, state_dim, 1))
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """x: [batch, horizon, state], t: [batch], cond: [batch, cond_dim] -> like x."""
+    def check_input(self, x: torch.Tensor) -> None:
         if x.shape[1:] != (self.horizon, self.state_dim):
             raise ValueError(
                 f"expected x of shape [batch, {self.horizon}, {self.state_dim}], got "
                 f"{tuple(x.shape)}"
             )
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """x: [batch, horizon, state], t: [batch], cond: [batch, cond_dim] -> like x."""
+        self.check_input(x)
         embedding = self.time_embedding(t) + self.cond_embedding(cond)
         h = x.transpose(1, 2)
         skips = []

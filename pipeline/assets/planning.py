@@ -105,6 +105,13 @@ class GuidedPlansConfig(EdgeConfig):
     retiming_max_step: float = library_field(PlanningConfig, "retiming.max_step", gt=0)
     retiming_max_speedup: float = library_field(PlanningConfig, "retiming.max_speedup", gt=0)
     retiming_restarts: int = library_field(PlanningConfig, "retiming.restarts", ge=0)
+    sampling_steps: int = library_field(
+        PlanningConfig,
+        "sampling_steps",
+        encode=lambda steps: steps or 0,
+        ge=0,
+        description="DDPM steps a plan takes, evenly spaced over the model's n_steps; 0: all.",
+    )
     seed: int = library_field(
         PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
     )
@@ -148,6 +155,7 @@ class GuidedPlansConfig(EdgeConfig):
                 max_speedup=self.retiming_max_speedup,
                 restarts=self.retiming_restarts,
             ),
+            sampling_steps=self.sampling_steps or None,
             seed=self.seed,
         )
 
