@@ -144,7 +144,7 @@ def plan_time(
             model, guidance, n_robots=n, critic=critic, target=target, offsets=goals - target
         )
     flush_subnormals()  # as guided_plans samples
-    model.sample(starts, goals, seed=0, steps=1)  # traces the sampler's network, once
+    model.sample(starts, goals, seed=0, steps=1)  # warm-up; the first one traces the network
     start = time.perf_counter()
     model.sample(starts, goals, seed=0, guide=guide, steps=steps)
     return time.perf_counter() - start

@@ -30,7 +30,8 @@ from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.numerics import flush_subnormals
 
 NATIVE_ROWS = 8
-"""Above this many rows torch's native convolution is slower than oneDNN's."""
+"""Plans of at most this many robots are also timed on native convolutions, and calls of up
+to 4x as many rows (from 16 rows on torch takes NNPACK there, 10x slower than oneDNN)."""
 
 
 def best_seconds(fn, calls: int, rounds: int = 3) -> float:
@@ -80,7 +81,8 @@ def plan_times(model: TrajectoryDiffusion, robots: int) -> dict:
     """One unguided plan three ways: the module, the sampler's frozen network, and that on
     native convolutions (at most NATIVE_ROWS rows)."""
     g = torch.Generator().manual_seed(robots)
-    starts, goals = torch.rand(robots, 2, generator=g) * 20 - 10, torch.rand(robots, 2) * 20 - 10
+    starts = torch.rand(robots, 2, generator=g) * 20 - 10
+    goals = torch.rand(robots, 2, generator=g) * 20 - 10
     names = ("frozen", "module") + (("native",) if robots <= NATIVE_ROWS else ())
     seconds, plans = {}, {}
     for name in names * 2:

@@ -38,7 +38,7 @@ def test_the_frozen_network_gives_the_modules_outputs_to_the_bit_at_any_batch():
         model.predict_noise(torch.randn(2, 8, 2), t[:2], cond[:2])
 
 
-def test_the_frozen_network_follows_every_change_of_the_weights():
+def test_the_frozen_network_follows_steps_loaded_weights_and_swapped_modules():
     model, other = _model(0), _model(1)
     x, t, cond = _inputs(model, 5)
     with torch.no_grad():
@@ -53,6 +53,12 @@ def test_the_frozen_network_follows_every_change_of_the_weights():
         assert torch.equal(model.predict_noise(x, t, cond), other.predict_noise(x, t, cond))
         model.model = other.model  # another module altogether
         assert torch.equal(model.sampling_network(x, t, cond)(x, t, cond), other.model(x, t, cond))
+        for seed in (2, 3):  # each new module may reuse the freed one's address
+            model.model = _model(seed).model
+            assert torch.equal(
+                model.predict_noise(x, t, cond), _model(seed).predict_noise(x, t, cond)
+            )
+    assert model.model.training  # tracing leaves the module's mode as it found it
     with torch.enable_grad():  # a call that needs a gradient takes the module itself
         x = x.requires_grad_(True)
         (gradient,) = torch.autograd.grad(model.predict_noise(x, t, cond).sum(), x)
@@ -148,7 +154,7 @@ def test_every_method_plans_on_fewer_steps_and_a_bad_count_fails_before_planning
     for method in methods:
         mine, theirs = (t[t.method == method][["x", "y"]].to_numpy() for t in (table, full))
         assert np.isfinite(mine).all() and not np.array_equal(mine, theirs)
-    # The joint and the prioritized samplers share their unguided steps on 4 steps too.
+    # The prioritized sampler runs the unguided steps once for all robots, then each alone.
     spy = []
     model.reverse_step = lambda x, t, *args: spy.append(t) or x
     plan_scenario(model, None, scenario, dataclasses.replace(short, methods=("prioritized",)), OPEN)

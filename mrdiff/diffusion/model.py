@@ -57,6 +57,19 @@ def _with_grad(guide: Guide, x: torch.Tensor, t: int) -> torch.Tensor:
 _VELOCITY = ("vx", "vy")
 
 
+def _same_weights(old: tuple, new: tuple) -> bool:
+    """Whether two (module, [(tensor, version, data_ptr)]) records name the same module with
+    the same tensors, unchanged (held, not by id: a freed module's id can be reused)."""
+    (old_module, old_weights), (new_module, new_weights) = old, new
+    return (
+        old_module is new_module
+        and len(old_weights) == len(new_weights)
+        and all(
+            a[0] is b[0] and a[1:] == b[1:] for a, b in zip(old_weights, new_weights, strict=True)
+        )
+    )
+
+
 @dataclass(frozen=True)
 class DiffusionConfig:
     """The diffusion_checkpoint stage; defaults are the paper profile."""
@@ -200,19 +213,23 @@ class TrajectoryDiffusion:
             kernel=config.kernel,
         )
         self._velocity = [i for i, c in enumerate(config.columns) if c in _VELOCITY]
-        self._frozen: tuple[tuple, torch.jit.ScriptModule] | None = None
+        self._frozen: tuple[tuple, torch.jit.ScriptModule] | None = None  # (weights, network)
 
     def sampling_network(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The U-Net traced and frozen by TorchScript, for calls without gradient: the same
-        ops, outputs equal to the module's to the bit at every batch size, without Python's
+        ops, outputs equal to the module's to the bit (tested at 1-40 rows), without Python's
         per-module dispatch (1.1-1.5x a call, `benchmarks/sampling_call.py`). Rebuilt when
-        the module or any of its weights changes (training, load_state_dict). A forward
-        replaced on the instance (a stub) is called as it is."""
+        the module, a weight tensor or its version counter changes (an optimiser step,
+        load_state_dict, `.to`); a change made through `.data` bypasses the counter and is
+        not seen. A forward replaced on the instance (a stub) is called as it is."""
         if "forward" in vars(self.model):
             return self.model
-        tensors = [*self.model.parameters(), *self.model.buffers()]
-        key = (id(self.model), *((id(tensor), tensor._version) for tensor in tensors))
-        if self._frozen is None or self._frozen[0] != key:
+        weights = [
+            (tensor, tensor._version, tensor.data_ptr())
+            for tensor in (*self.model.parameters(), *self.model.buffers())
+        ]
+        if self._frozen is None or not _same_weights(self._frozen[0], (self.model, weights)):
+            training = self.model.training
             with warnings.catch_warnings():
                 # The trace drops forward's shape check: predict_noise checks x first.
                 # TorchScript is deprecated in torch 2.13; torch.compile is not equal
@@ -220,7 +237,8 @@ class TrajectoryDiffusion:
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)
                 warnings.simplefilter("ignore", DeprecationWarning)
                 traced = torch.jit.trace(self.model.eval(), (x, t, cond), check_trace=False)
-                self._frozen = key, torch.jit.freeze(traced)
+                self._frozen = (self.model, weights), torch.jit.freeze(traced)
+            self.model.train(training)
         return self._frozen[1]
 
     # --- normalisation and conditioning ----------------------------------------------
@@ -342,8 +360,9 @@ class TrajectoryDiffusion:
         elif method == "ddim":
             if guide is not None or steps is not None:
                 raise ValueError(
-                    "the DDIM sampler takes no guide and counts its steps in ddim_steps; for "
-                    "a guided sampler on fewer steps use method 'ddpm' with steps"
+                    f"the DDIM sampler takes no guide and counts its steps in ddim_steps, got "
+                    f"guide={guide!r}, steps={steps!r}; for a guided sampler on fewer steps "
+                    "use method 'ddpm' with steps"
                 )
             x = self._ddim(x, cond, ddim_steps)
         else:
@@ -386,9 +405,10 @@ class TrajectoryDiffusion:
         """The diffusion times a DDPM sampler of `steps` steps visits, from T - 1 down to 0,
         evenly spaced (None: all T)."""
         total = self.config.n_steps
-        if steps is None or steps == total:
+        if steps is None:
             return np.arange(total)[::-1]
-        if not isinstance(steps, int | np.integer) or not 1 <= steps <= total:
+        whole = isinstance(steps, int | np.integer) and not isinstance(steps, bool)
+        if not whole or not 1 <= steps <= total:
             raise ValueError(
                 f"sampling steps must be an int in [1, {total}] (the model's n_steps), got "
                 f"{steps!r}"
@@ -408,8 +428,8 @@ class TrajectoryDiffusion:
         schedule, last = self.sampling_schedule(times), self.config.n_steps - 1
         for k, t in enumerate(times):
             # step_noise is indexed by T - 1 - t: the noise of time t whatever steps visit it
-            noise = torch.randn(x.shape, generator=generator) if step_noise is None else None
-            noise = step_noise[last - t] if noise is None else noise
+            drawn = step_noise is None
+            noise = torch.randn(x.shape, generator=generator) if drawn else step_noise[last - t]
             x = self.reverse_step(x, int(t), cond, noise, guide, schedule, len(times) - 1 - k)
         return x
 
@@ -429,6 +449,11 @@ class TrajectoryDiffusion:
         A guide whose `space` is "clean" shifts the predicted clean plan instead. With a
         respaced `schedule` (`sampling_schedule`), the step is its step `index`; the network
         and the guide see t."""
+        if (schedule is None) != (index is None):
+            raise ValueError(
+                f"a respaced schedule needs its step index and an index its schedule; got "
+                f"schedule {'None' if schedule is None else 'given'}, index {index!r}"
+            )
         tt = torch.full((len(x),), t, dtype=torch.long)
         eps = self.predict_noise(x, tt, cond)
         gradient, x0_guide = None, None

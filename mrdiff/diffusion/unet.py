@@ -138,6 +138,8 @@ class TemporalUnet(nn.Module):
         self.final = nn.Sequential(ConvBlock(top, top, kernel), nn.Conv1d(top, state_dim, 1))
 
     def check_input(self, x: torch.Tensor) -> None:
+        """A ValueError unless x is [batch, horizon, state] (forward's check, which a trace
+        drops)."""
         if x.shape[1:] != (self.horizon, self.state_dim):
             raise ValueError(
                 f"expected x of shape [batch, {self.horizon}, {self.state_dim}], got "
