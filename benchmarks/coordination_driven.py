@@ -11,6 +11,7 @@ the cars do as well as by the plans.
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/coordination_driven.py
      [--scenarios block16 convoy16] [--methods collision_cost_profiled guided_profiled]
      [--repeats 10] [--seed 1] [--attempts 3] [--torch-threads 2] [--retiming-separation 0.7]
+     [--sampling-steps 32]
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ def main() -> None:
     parser.add_argument(
         "--retiming-separation", type=float, help="m kept in re-timing (default: the profile's)"
     )
+    parser.add_argument(
+        "--sampling-steps", type=int, help="DDPM steps a plan takes (default: the profile's, all)"
+    )
     args = parser.parse_args()
     model, critic = latest_models()
     config = batch_config(profile_config(args.methods), args.methods, args.repeats, args.seed)
@@ -58,6 +62,8 @@ def main() -> None:
     if args.retiming_separation is not None:
         retiming = dataclasses.replace(config.retiming, separation=args.retiming_separation)
         config = dataclasses.replace(config, retiming=retiming)
+    if args.sampling_steps is not None:
+        config = dataclasses.replace(config, sampling_steps=args.sampling_steps)
     for name in args.scenarios:
         plans = plan_scenario(model, critic, load_scenario(name), config)
         planned = summarise(evaluate_plans(plans)).set_index("method")
