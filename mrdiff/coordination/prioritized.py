@@ -57,14 +57,13 @@ def prioritized_sample(
     cond = model.condition(starts, goals)
     x = model.inpaint(initial_noise, cond)
     model.model.eval()
-    times, last = model.sampling_times(steps), model.config.n_steps - 1
-    schedule, guided_below = model.sampling_schedule(times), round(guidance.window * (last + 1))
-    # (t, the step's index in the schedule, its noise), from the first step on
-    visits = [(int(t), len(times) - 1 - k, step_noise[last - t]) for k, t in enumerate(times)]
-    for t, index, noise in visits:
+    schedule, visits = model.sampling_plan(steps)
+    network = model.sampling_network(x, torch.zeros(len(x), dtype=torch.long), cond)
+    guided_below = round(guidance.window * model.config.n_steps)
+    for t, index, row in visits:
         if t < guided_below:
             break
-        x = model.reverse_step(x, t, cond, noise, None, schedule, index)
+        x = model.reverse_step(x, t, cond, step_noise[row], None, schedule, index, network)
     late = [visit for visit in visits if visit[0] < guided_below]
     repeats = len(x) // n_robots
     plans = torch.zeros(len(x), model.horizon, model.state_dim)
@@ -74,8 +73,9 @@ def prioritized_sample(
         fixed = plans.reshape(repeats, n_robots, *plans.shape[1:])[:, done, :, :2]
         guide = JointGuide(model, guidance, n_robots=1, maze=maze, fixed=fixed)
         mine = x[rows]
-        for t, index, noise in late:
-            mine = model.reverse_step(mine, t, cond[rows], noise[rows], guide, schedule, index)
+        for t, index, row in late:
+            noise = step_noise[row][rows]
+            mine = model.reverse_step(mine, t, cond[rows], noise, guide, schedule, index, network)
         plans[rows] = model.finish(mine, starts[rows], goals[rows])
         done.append(int(robot))
     return plans

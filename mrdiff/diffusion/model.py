@@ -377,14 +377,18 @@ class TrajectoryDiffusion:
         out[:, 0, self._velocity] = 0.0
         return out
 
-    def predict_noise(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def predict_noise(
+        self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, network=None
+    ) -> torch.Tensor:
         """eps_theta(x_t, t, c), derived from the network's sample or v when it predicts those;
-        with `smoothing`, the noise of the smoothed clean plan."""
-        if torch.is_grad_enabled():
-            out = self.model(x, t, cond)
-        else:
-            self.model.check_input(x)
-            out = self.sampling_network(x, t, cond)(x, t, cond)
+        with `smoothing`, the noise of the smoothed clean plan. network: the U-Net to call (a
+        sampler passes `sampling_network`, looked up once per sample: the lookup walks every
+        weight, ~0.4 ms); None: the module under a gradient, else `sampling_network`."""
+        if network is None:
+            grad = torch.is_grad_enabled()
+            network = self.model if grad else self.sampling_network(x, t, cond)
+        self.model.check_input(x)
+        out = network(x, t, cond)
         if self.config.prediction == "sample":
             x0 = self._sample_from_output(out, cond)
             if self.smoother is None:
@@ -416,21 +420,23 @@ class TrajectoryDiffusion:
         # From T - 1 (pure noise) down; one step is a single prediction from there.
         return np.unique(np.linspace(total - 1, 0, steps).round().astype(int))[::-1]
 
-    def sampling_schedule(self, times: np.ndarray) -> NoiseSchedule:
-        """The schedule the steps at `times` (descending) take: the model's own when they are
-        all T, else the schedule respaced to them (`NoiseSchedule.respaced`)."""
-        if len(times) == self.config.n_steps:
-            return self.schedule
-        return self.schedule.respaced(times[::-1])
+    def sampling_plan(self, steps: int | None = None) -> tuple[NoiseSchedule, list[tuple]]:
+        """The schedule a DDPM sampler of `steps` steps takes (the model's own for all T, else
+        respaced to its times, `NoiseSchedule.respaced`) and its steps, first to last: (t, the
+        step's index in that schedule, the row of step_noise it reads: T - 1 - t, the noise of
+        time t whatever steps visit it)."""
+        times, last = self.sampling_times(steps), self.config.n_steps - 1
+        full = len(times) == self.config.n_steps
+        schedule = self.schedule if full else self.schedule.respaced(times[::-1])
+        return schedule, [(int(t), len(times) - 1 - k, last - int(t)) for k, t in enumerate(times)]
 
     def _ddpm(self, x, cond, generator, guide: Guide | None, step_noise=None, steps=None):
-        times = self.sampling_times(steps)
-        schedule, last = self.sampling_schedule(times), self.config.n_steps - 1
-        for k, t in enumerate(times):
-            # step_noise is indexed by T - 1 - t: the noise of time t whatever steps visit it
+        schedule, visits = self.sampling_plan(steps)
+        network = self.sampling_network(x, torch.zeros(len(x), dtype=torch.long), cond)
+        for t, index, row in visits:
             drawn = step_noise is None
-            noise = torch.randn(x.shape, generator=generator) if drawn else step_noise[last - t]
-            x = self.reverse_step(x, int(t), cond, noise, guide, schedule, len(times) - 1 - k)
+            noise = torch.randn(x.shape, generator=generator) if drawn else step_noise[row]
+            x = self.reverse_step(x, t, cond, noise, guide, schedule, index, network)
         return x
 
     @torch.no_grad()
@@ -443,19 +449,20 @@ class TrajectoryDiffusion:
         guide: Guide | None = None,
         schedule: NoiseSchedule | None = None,
         index: int | None = None,
+        network=None,
     ) -> torch.Tensor:
         """Algorithm 1's inner step on normalised x_t [B, H, state]: the (guided) mean
         mu + Sigma_t guide(x_t, t) plus sqrt(Sigma_t) noise, then start and goal re-inpainted.
         A guide whose `space` is "clean" shifts the predicted clean plan instead. With a
-        respaced `schedule` (`sampling_schedule`), the step is its step `index`; the network
-        and the guide see t."""
+        respaced `schedule` (`sampling_plan`), the step is its step `index`; the network
+        and the guide see t. network: as `predict_noise` takes it."""
         if (schedule is None) != (index is None):
             raise ValueError(
                 f"a respaced schedule needs its step index and an index its schedule; got "
                 f"schedule {'None' if schedule is None else 'given'}, index {index!r}"
             )
         tt = torch.full((len(x),), t, dtype=torch.long)
-        eps = self.predict_noise(x, tt, cond)
+        eps = self.predict_noise(x, tt, cond, network)
         gradient, x0_guide = None, None
         if guide is not None and getattr(guide, "space", "noisy") == "clean":
 
