@@ -57,6 +57,8 @@ ops:
       update_epochs: 4
       learning_rate: 0.001
       hidden: 128
+      clip_separately: false      # true: the critic's large gradient no longer shrinks the actor's
+      norm_adv_per_group: false
       target_distance_min: 2.0
       target_distance_max: 35.0
       spawn_spread_min: 0.0
@@ -71,7 +73,9 @@ ops:
       neighbours: 3
       set_hidden: 128
       eval_team_sizes: [8, 16]
-  mappo_critic_formation_error:   # asset check: the set team reaches 0.8 m, an untrained one 3-6 m
+      warmup_share: 0.0           # 0.5 (with clip_separately): the team reaches its target
+      warmup_team_sizes: [4]
+  mappo_critic_formation_error:   # asset check: the set team ends 0.8-1.4 m off, an untrained one 3-6 m
     config:
       max_formation_error: 1.5
   guided_plans:

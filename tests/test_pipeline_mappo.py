@@ -61,6 +61,7 @@ def test_materialise_track_cache_and_load_the_critic(instance):
     history = client.get_metric_history(run_id, "formation_error_n4")
     assert 1 <= len(history) <= 3
     assert meta(first, "critic") == "set" and meta(first, "eval_formation_error_n16_m") > 0
+    assert 0 <= meta(first, "eval_success_rate_n16") <= 1
     artifacts = {a.path for a in client.list_artifacts(run_id, "figures")}
     assert "figures/value_gradient.png" in artifacts
 

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from mrdiff.rl.maze_policy import MazePolicyConfig, policy_from_state, train_maze_policy
-from mrdiff.rl.ppo import ActorCritic, PPOConfig, RowStep, gae, train_ppo
+from mrdiff.rl.ppo import ActorCritic, PPOConfig, RowStep, _normalised, gae, train_ppo
 
 
 def test_gae_matches_a_hand_computation():
@@ -68,6 +68,38 @@ def test_seeded_training_is_reproducible():
     second, _ = train_ppo(_Target(), config)
     for a, b in zip(first.state_dict().values(), second.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_a_separately_clipped_actor_does_not_feel_the_critics_gradient():
+    # In the bandit every row has the same critic input, so the normalised advantages do not
+    # depend on V: clipped apart, the actor's steps ignore how large the value loss is.
+    def actor_after(vf_coef: float, clip_separately: bool) -> list[torch.Tensor]:
+        config = PPOConfig(
+            total_steps=16 * 8 * 4,
+            num_steps=8,
+            hidden=8,
+            vf_coef=vf_coef,
+            clip_separately=clip_separately,
+        )
+        agent, _ = train_ppo(_Target(), config)
+        return [p.detach().clone() for p in (*agent.actor_mean.parameters(), agent.actor_log_std)]
+
+    for a, b in zip(actor_after(0.5, True), actor_after(500.0, True), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    shared = zip(actor_after(0.5, False), actor_after(500.0, False), strict=True)
+    assert any(not torch.equal(a, b) for a, b in shared)
+
+
+def test_advantages_are_normalised_within_each_group():
+    advantages = torch.tensor([1.0, 3.0, 10.0, 20.0, 30.0])
+    groups = torch.tensor([2, 2, 5, 5, 5])
+    out = _normalised(advantages, groups)
+    # By hand: group 2 has mean 2 and std sqrt(2), group 5 mean 20 and std 10.
+    expected = [-1 / np.sqrt(2), 1 / np.sqrt(2), -1.0, 0.0, 1.0]
+    np.testing.assert_allclose(out.numpy(), expected, rtol=1e-6)
+    # One group: the batch's own normalisation, to the bit.
+    whole = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    assert torch.equal(_normalised(advantages, torch.zeros(5, dtype=torch.long)), whole)
 
 
 def test_truncated_rows_bootstrap_from_the_final_state():

@@ -164,6 +164,7 @@ def test_team_rows_contract():
     assert rows.num_rows == 2 * 2 + 2 * 5 and rows.critic_dim == 5 * TEAM_FEATURES
     np.testing.assert_array_equal(rows.critic_rows, [0, 2, 4, 9])
     np.testing.assert_array_equal(rows.critic_index, [0, 0, 1, 1, 2, 2, 2, 2, 2, 3, 3, 3, 3, 3])
+    np.testing.assert_array_equal(rows.row_groups, [2] * 4 + [5] * 10)
     actor, critic = rows.reset(seed=0)
     assert actor.shape == (14, vecs[0].config.obs_dim) and critic.shape == (14, 45)
     # Row 4 is the 5-robot env's first copy: its team state, padded to 5 robots.
@@ -184,6 +185,12 @@ def test_config_errors_name_the_bad_value():
     joint = Critic(4)
     with pytest.raises(ValueError, match="trained for 4 robots; this plan has 8.*critic: set"):
         joint.check_team(8)
+    with pytest.raises(ValueError, match=r"warmup_share must be in \[0, 1\), got 1.0"):
+        MappoConfig(warmup_share=1.0)
+    with pytest.raises(ValueError, match="warmup_share 0.5 needs critic 'set'.*set warmup_share"):
+        MappoConfig(critic="joint", warmup_share=0.5)
+    with pytest.raises(ValueError, match=r"warmup_team_sizes .* sizes >= 2, got \[1\]"):
+        MappoConfig(warmup_team_sizes=(1,))
 
 
 SMALL = dataclasses.replace(
@@ -222,8 +229,30 @@ def test_set_training_stores_a_set_critic_that_reloads(trained):
     # The stored actor plays a team size it was not trained on.
     result = evaluate_formation(agent, config, episodes=2, n_agents=3, record=1)
     assert len(result["goal_distance"]) == 3 and len(result["trace"][0][0]) == 3
+    # And one larger than every trained size: the critic rows are padded to it.
+    larger = evaluate_formation(agent, config, episodes=2, n_agents=8, record=0)
+    assert len(larger["goal_distance"]) == 8
     with pytest.raises(ValueError, match="cannot evaluate 8"):
         evaluate_formation(agent, MappoConfig(critic="joint"), n_agents=8)
+
+
+def test_a_warm_up_trains_its_sizes_first_then_every_size(trained):
+    config = dataclasses.replace(SMALL, warmup_share=0.5, warmup_team_sizes=(2,))
+    logged = []
+    stored = train_mappo(config, lambda step, metrics: logged.append((step, metrics)))
+    steps = [step for step, _ in logged]
+    # 9,216 rows on 2-robot teams (6 updates of 12 copies x 2 x 64), then 9,216 on every
+    # size (3 updates of 48 rows x 64); the second phase's steps follow the first's.
+    assert steps == [1536 * k for k in range(1, 7)] + [9216 + 3072 * k for k in range(1, 4)]
+    assert stored["global_step"] == 18432
+    warm_up, rest = logged[:6], logged[6:]
+    assert all(np.isnan(m["formation_error_n4"]) for _, m in warm_up)
+    assert not np.isnan(warm_up[-1][1]["formation_error_n2"])
+    assert not np.isnan(rest[-1][1]["formation_error_n4"])
+    assert mappo_config_from_dict(stored["config"]) == config
+    trained_apart = torch.cat([v.flatten() for v in stored["critic_state_dict"].values()])
+    plain = trained["critic_state_dict"]
+    assert not torch.equal(trained_apart, torch.cat([v.flatten() for v in plain.values()]))
 
 
 def test_the_initial_weights_do_not_follow_the_process_thread_count():

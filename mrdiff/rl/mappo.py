@@ -86,6 +86,13 @@ class MappoConfig:
     runs once per robot and state, so it sets the guide's cost (benchmarks/planning_scale.py)."""
     eval_team_sizes: tuple[int, ...] = (8, 16)
     """"set" only: team sizes evaluated besides the 4-robot cross (the scenarios' teams)."""
+    warmup_share: float = 0.0
+    """"set" only: share of ppo.total_steps trained first on warmup_team_sizes alone, the
+    rest on team_sizes. Trained on every size from the start, the team learns to hold its
+    formation where it stands and never to reach its target (docs/decisions.md)."""
+    warmup_team_sizes: tuple[int, ...] = (4,)
+    """"set" only: the team sizes of the warm-up, num_envs // len(warmup_team_sizes) copies
+    each."""
 
     def __post_init__(self) -> None:
         if self.num_envs < 1 or self.eval_episodes < 1:
@@ -105,6 +112,18 @@ class MappoConfig:
             )
         if any(n < 2 for n in self.eval_team_sizes):
             raise ValueError(f"eval_team_sizes must be >= 2, got {list(self.eval_team_sizes)}")
+        if not 0 <= self.warmup_share < 1:
+            raise ValueError(f"warmup_share must be in [0, 1), got {self.warmup_share}")
+        if self.warmup_share and self.critic != "set":
+            raise ValueError(
+                f"warmup_share {self.warmup_share} needs critic 'set' (a warm-up on other team "
+                f"sizes); the {self.critic!r} critic trains one size: set warmup_share to 0"
+            )
+        if not self.warmup_team_sizes or min(self.warmup_team_sizes) < 2:
+            raise ValueError(
+                "warmup_team_sizes must be a non-empty list of sizes >= 2, got "
+                f"{list(self.warmup_team_sizes)}"
+            )
 
     def team_env(self, n_agents: int) -> FormationConfig:
         """The formation task for a team of n_agents in the set critic's set-up."""
@@ -196,6 +215,7 @@ class TeamRows:
         copy_sizes = np.concatenate([np.full(vec.num_envs, vec.n_agents) for vec in vecs])
         self.critic_index = np.repeat(np.arange(len(copy_sizes)), copy_sizes)
         self.critic_rows = np.cumsum(np.r_[0, copy_sizes[:-1]])
+        self.row_groups = np.repeat(copy_sizes, copy_sizes)  # each row's team size
         self.recent: deque[dict] = deque(maxlen=WINDOW)
 
     def _critic_rows(self, vec: FormationVecEnv, team: np.ndarray) -> np.ndarray:
@@ -245,8 +265,10 @@ def _stack_actor(obs: list[np.ndarray]) -> np.ndarray:
 def _eval_rows(config: MappoConfig, count: int, n_agents: int | None):
     """The env and row adapter of evaluation, laid out as in training."""
     if config.critic == "set":
-        vec = FormationVecEnv(count, config.team_env(n_agents or 4))
-        return vec, TeamRows([vec], pad_to=max(config.team_sizes))
+        n = n_agents or 4
+        vec = FormationVecEnv(count, config.team_env(n))
+        # The actor plays any size; the critic rows (unused here) fit the larger team.
+        return vec, TeamRows([vec], pad_to=max(*config.team_sizes, n))
     if n_agents not in (None, config.env.n_agents):
         raise ValueError(
             f"the joint critic's team has {config.env.n_agents} robots; cannot evaluate "
@@ -313,9 +335,7 @@ def _rows_and_agent(config: MappoConfig) -> tuple[FormationRows | TeamRows, Acto
     """The training rows, and the set critic's actor-critic (None: train_ppo's default MLP)."""
     if config.critic == "joint":
         return FormationRows(FormationVecEnv(config.num_envs, config.env)), None
-    copies = max(1, config.num_envs // len(config.team_sizes))
-    vecs = [FormationVecEnv(copies, config.team_env(n)) for n in config.team_sizes]
-    rows = TeamRows(vecs)
+    rows = _team_rows(config, config.team_sizes)
     torch.manual_seed(config.ppo.seed)
     agent = ActorCritic(
         rows.obs_dim,
@@ -325,8 +345,32 @@ def _rows_and_agent(config: MappoConfig) -> tuple[FormationRows | TeamRows, Acto
         init_log_std=config.ppo.init_log_std,
         critic=SetValueNet(config.set_hidden),
     )
-    rows.recent = deque(maxlen=WINDOW * len(config.team_sizes))
     return rows, agent
+
+
+def _team_rows(config: MappoConfig, sizes: tuple[int, ...]) -> TeamRows:
+    """The set critic's training rows over teams of `sizes`, padded to the largest."""
+    copies = max(1, config.num_envs // len(sizes))
+    rows = TeamRows([FormationVecEnv(copies, config.team_env(n)) for n in sizes])
+    rows.recent = deque(maxlen=WINDOW * len(sizes))
+    return rows
+
+
+def _phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
+    """(rows, PPO config) of each training phase: the warm-up, if any, then every size."""
+    if not config.warmup_share:
+        return [(rows, config.ppo)]
+    warm = round(config.ppo.total_steps * config.warmup_share)
+    return [
+        (_team_rows(config, config.warmup_team_sizes), replace(config.ppo, total_steps=warm)),
+        # Its own seed: the second phase does not replay the warm-up's episodes.
+        (
+            rows,
+            replace(
+                config.ppo, total_steps=config.ppo.total_steps - warm, seed=config.ppo.seed + 1
+            ),
+        ),
+    ]
 
 
 def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
@@ -353,7 +397,8 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
     if config.critic == "set":
         curves["labels"] = [f"{n} robots" for n in config.team_sizes]
 
-    def log_update(step: int, metrics: dict) -> None:
+    def log_update(rows, offset: int, step: int, metrics: dict) -> None:
+        step += offset
         metrics = dict(metrics)
         recent = list(rows.recent)
         error = float(np.mean([e["formation_error"] for e in recent])) if recent else np.nan
@@ -378,7 +423,15 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
         if log is not None:
             log(step, metrics)
 
-    agent, summary = train_ppo(rows, config.ppo, log_update, agent=agent)
+    wall_seconds, global_step = 0.0, 0
+    for phase_rows, ppo in _phases(config, rows):
+
+        def phase_log(step, metrics, phase_rows=phase_rows, offset=global_step):
+            log_update(phase_rows, offset, step, metrics)
+
+        agent, summary = train_ppo(phase_rows, ppo, phase_log, agent=agent)
+        wall_seconds += summary["wall_seconds"]
+        global_step += summary["global_step"]
     agent.eval()
     evaluation = evaluate_formation(agent, config)
     by_size = {}
@@ -403,8 +456,8 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
         "curves": curves,
         "evaluation": evaluation,
         "evaluation_by_size": by_size,
-        "wall_seconds": summary["wall_seconds"],
-        "global_step": summary["global_step"],
+        "wall_seconds": wall_seconds,
+        "global_step": global_step,
     }
 
 
@@ -417,7 +470,7 @@ def mappo_config_from_dict(raw: dict) -> MappoConfig:
     if env["offsets"] is not None:
         env["offsets"] = tuple(tuple(o) for o in env["offsets"])
     rest = {k: v for k, v in raw.items() if k not in ("env", "ppo")}
-    for name in ("team_sizes", "eval_team_sizes"):
+    for name in ("team_sizes", "eval_team_sizes", "warmup_team_sizes"):
         if name in rest:
             rest[name] = tuple(rest[name])
     return MappoConfig(env=FormationConfig(**env), ppo=PPOConfig(**raw["ppo"]), **rest)

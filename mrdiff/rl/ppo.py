@@ -47,8 +47,15 @@ class PPOConfig:
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
+    clip_separately: bool = False
+    """Clip the actor's and the critic's gradients to max_grad_norm each, not together: a
+    critic whose returns are large (a 16-robot team's summed pair penalties) otherwise sets
+    the shared clip and shrinks the actor's step below Adam's eps."""
     norm_adv: bool = True
     """Normalise advantages per minibatch."""
+    norm_adv_per_group: bool = False
+    """With norm_adv, normalise each group of rows on its own (an env's `row_groups`: the
+    team size of each row), so that no group's spread of returns sets the others' scale."""
     hidden: int = 128
     """Width of the two hidden layers of actor and critic."""
     init_log_std: float = -0.5
@@ -172,6 +179,19 @@ def gae(
     return advantages, advantages + values
 
 
+def _normalised(advantages: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
+    """Advantages less their mean over their std, within each group (one group: as a whole)."""
+    if bool((groups == groups[0]).all()):
+        return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    out = torch.empty_like(advantages)
+    for group in torch.unique(groups):
+        mask = groups == group
+        part = advantages[mask]
+        std = part.std() if len(part) > 1 else part.new_zeros(())
+        out[mask] = (part - part.mean()) / (std + 1e-8)
+    return out
+
+
 def train_ppo(
     env: RowEnv,
     config: PPOConfig,
@@ -193,6 +213,13 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
         env.obs_dim, env.critic_dim, env.act_dim, hidden=cfg.hidden, init_log_std=cfg.init_log_std
     )
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    if cfg.clip_separately:
+        critic_params = list(agent.critic.parameters())
+        critic_ids = {id(p) for p in critic_params}
+        actor_params = [p for p in agent.parameters() if id(p) not in critic_ids]
+        clip_groups = [actor_params, critic_params]
+    else:
+        clip_groups = [list(agent.parameters())]
     T, B = cfg.num_steps, env.num_rows
     batch_size = T * B
     minibatch_size = max(1, batch_size // cfg.num_minibatches)
@@ -211,6 +238,12 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
     distinct = np.asarray(distinct) if shared else np.arange(B)
     spread = getattr(env, "critic_index", None)
     spread = np.arange(B) if spread is None else np.asarray(spread)
+
+    groups = getattr(env, "row_groups", None)
+    if cfg.norm_adv_per_group and groups is not None:
+        f_groups = torch.as_tensor(np.tile(np.asarray(groups), T))
+    else:
+        f_groups = torch.zeros(batch_size, dtype=torch.long)
 
     def row_values(critic_input: torch.Tensor) -> np.ndarray:
         with torch.no_grad():
@@ -273,7 +306,7 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                     clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
                 mb_adv = f_adv[mb]
                 if cfg.norm_adv:
-                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                    mb_adv = _normalised(mb_adv, f_groups[mb])
                 pg_loss = torch.max(
                     -mb_adv * ratio,
                     -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef),
@@ -283,7 +316,8 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                 loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
                 optimizer.zero_grad()
                 loss.backward()
-                nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+                for group in clip_groups:
+                    nn.utils.clip_grad_norm_(group, cfg.max_grad_norm)
                 optimizer.step()
 
         variance = np.var(returns)

@@ -32,6 +32,8 @@ class MappoCriticConfig(EdgeConfig):
     update_epochs: int = library_field(MappoConfig, "ppo.update_epochs", ge=1)
     learning_rate: float = library_field(MappoConfig, "ppo.learning_rate", gt=0)
     hidden: int = library_field(MappoConfig, "ppo.hidden", ge=1)
+    clip_separately: bool = library_field(MappoConfig, "ppo.clip_separately")
+    norm_adv_per_group: bool = library_field(MappoConfig, "ppo.norm_adv_per_group")
     target_distance_min: float = library_field(
         MappoConfig,
         "env.target_distance.0",
@@ -63,6 +65,8 @@ class MappoCriticConfig(EdgeConfig):
     neighbours: int = library_field(MappoConfig, "neighbours", ge=1)
     set_hidden: int = library_field(MappoConfig, "set_hidden", ge=1)
     eval_team_sizes: list[int] = library_field(MappoConfig, "eval_team_sizes")
+    warmup_share: float = library_field(MappoConfig, "warmup_share", ge=0, lt=1)
+    warmup_team_sizes: list[int] = library_field(MappoConfig, "warmup_team_sizes", min_length=1)
 
     @pydantic.field_validator("critic")
     @classmethod
@@ -71,7 +75,7 @@ class MappoCriticConfig(EdgeConfig):
             raise ValueError(f"unknown critic {critic!r}; accepted: {list(get_args(CriticKind))}")
         return critic
 
-    @pydantic.field_validator("team_sizes", "eval_team_sizes")
+    @pydantic.field_validator("team_sizes", "eval_team_sizes", "warmup_team_sizes")
     @classmethod
     def _team_sizes(cls, sizes: list[int]) -> list[int]:
         small = [n for n in sizes if n < 2]
@@ -97,6 +101,8 @@ class MappoCriticConfig(EdgeConfig):
                 update_epochs=self.update_epochs,
                 learning_rate=self.learning_rate,
                 hidden=self.hidden,
+                clip_separately=self.clip_separately,
+                norm_adv_per_group=self.norm_adv_per_group,
                 seed=self.seed,
             ),
             num_envs=self.num_envs,
@@ -107,6 +113,8 @@ class MappoCriticConfig(EdgeConfig):
             neighbours=self.neighbours,
             set_hidden=self.set_hidden,
             eval_team_sizes=tuple(self.eval_team_sizes),
+            warmup_share=self.warmup_share,
+            warmup_team_sizes=tuple(self.warmup_team_sizes),
         )
 
 
@@ -187,6 +195,10 @@ def mappo_critic(
                 "critic": library_config.critic,
                 **{
                     f"eval_formation_error_n{n}_m": result["formation_error"]
+                    for n, result in stored.get("evaluation_by_size", {}).items()
+                },
+                **{
+                    f"eval_success_rate_n{n}": result["success_rate"]
                     for n, result in stored.get("evaluation_by_size", {}).items()
                 },
             },
