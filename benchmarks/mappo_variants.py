@@ -15,6 +15,7 @@ Variants:
   four             4-robot teams only (64 copies), gradients clipped apart
   four_shared      4-robot teams only, one clip
   warmup           half the rows on 4-robot teams, then the 7 sizes; gradients clipped apart
+  warmup75         the same with three quarters of the rows on 4-robot teams
 
 Run: .venv/bin/python benchmarks/mappo_variants.py [--variants profile four]
      [--out-dir mappo_variants] [--seed 0]
@@ -47,6 +48,7 @@ def variant_config(name: str, seed: int) -> MappoConfig:
         "four": ({"team_sizes": (4,)}, {"clip_separately": True}),
         "four_shared": ({"team_sizes": (4,)}, {"clip_separately": False}),
         "warmup": ({"team_sizes": SEVEN, "warmup_share": 0.5}, {"clip_separately": True}),
+        "warmup75": ({"team_sizes": SEVEN, "warmup_share": 0.75}, {"clip_separately": True}),
     }
     if name not in changes:
         raise SystemExit(f"unknown variant {name!r}; accepted: {sorted(changes)}")
