@@ -2,13 +2,13 @@
 
 With the latest diffusion_checkpoint of the mrdiff home and each critic of --critics (a
 stored mappo_critic dict, as `benchmarks/mappo_variants.py` writes them; `home` is the
-home's latest mappo_critic), plans --repeats joint plans of baseline and guided on each of
---scenarios (validation scenarios only: the test scenarios paper, team8 and team16 are
-refused) with the paper profile's settings, one sample a plan, the same noise for every
-critic. Prints per scenario and critic: R_agent and R_obs of guided (%), the guided drop
-against the baseline of the same repeat, and how each critic's drop differs from the first
-critic's, paired by repeat, with its 95 % bootstrap interval (negative: a larger drop).
-The last line printed is one JSON object.
+home's latest mappo_critic), plans --repeats joint plans of guided, and once those of the
+baseline, on each of --scenarios (validation scenarios only: the test scenarios paper,
+team8 and team16 are refused) with the paper profile's settings, one sample a plan, the
+same noise for every critic. Prints per scenario and critic: R_agent and R_obs of guided
+(%), the guided drop against the baseline of the same repeat, and how each critic's drop
+differs from the first critic's, paired by repeat, with its 95 % bootstrap interval
+(negative: a larger drop). The last line printed is one JSON object.
 
 Run: MRDIFF_HOME=.mrdiff .venv/bin/python benchmarks/critic_variants.py
      --critics home mappo_variants/four.pt [--scenarios ring convoy convoy8 convoy16]
@@ -64,23 +64,34 @@ def main() -> None:
     with dg.DagsterInstance.get() as instance:
         model = from_checkpoint(load_latest(instance, "diffusion_checkpoint"))
         critics = load_critics(args.critics, instance)
-    config = batch_config(profile_config(METHODS), METHODS, args.repeats, 0)
-    config = dataclasses.replace(config, attempts=1)
+    # Repeat r starts from the same noise whichever methods share the batch, so the baseline,
+    # which no critic touches, is planned once per scenario.
+    configs = {
+        method: dataclasses.replace(
+            batch_config(profile_config([method]), [method], args.repeats, 0), attempts=1
+        )
+        for method in METHODS
+    }
     rows = []
     for name in args.scenarios:
         scenario = load_scenario(name)
+
+        def planned(method, critic, scenario=scenario):
+            plans = plan_scenario(model, critic, scenario, configs[method])
+            return evaluate_plans(plans).set_index("repeat").sort_index()
+
+        baseline = planned("baseline", None)
         first = None
         for label, critic in critics.items():
-            metrics = evaluate_plans(plan_scenario(model, critic, scenario, config))
-            by = {m: g.set_index("repeat").sort_index() for m, g in metrics.groupby("method")}
-            drop = (by["guided"].r_agent - by["baseline"].r_agent).to_numpy()
+            guided = planned("guided", critic)
+            drop = (guided.r_agent - baseline.r_agent).to_numpy()
             row = {
                 "scenario": name,
                 "critic": label,
-                "baseline_r_agent": float(by["baseline"].r_agent.mean()),
-                "r_agent": float(by["guided"].r_agent.mean()),
-                "r_obs": float(by["guided"].r_obs.mean()),
-                "r_obs_baseline": float(by["baseline"].r_obs.mean()),
+                "baseline_r_agent": float(baseline.r_agent.mean()),
+                "r_agent": float(guided.r_agent.mean()),
+                "r_obs": float(guided.r_obs.mean()),
+                "r_obs_baseline": float(baseline.r_obs.mean()),
                 "drop": float(drop.mean()),
             }
             text = ""

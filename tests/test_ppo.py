@@ -97,9 +97,10 @@ def test_advantages_are_normalised_within_each_group():
     # By hand: group 2 has mean 2 and std sqrt(2), group 5 mean 20 and std 10.
     expected = [-1 / np.sqrt(2), 1 / np.sqrt(2), -1.0, 0.0, 1.0]
     np.testing.assert_allclose(out.numpy(), expected, rtol=1e-6)
-    # One group: the batch's own normalisation, to the bit.
+    # One group: the batch's own normalisation, to the bit; so is no grouping.
     whole = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     assert torch.equal(_normalised(advantages, torch.zeros(5, dtype=torch.long)), whole)
+    assert torch.equal(_normalised(advantages), whole)
 
 
 def test_truncated_rows_bootstrap_from_the_final_state():

@@ -15,6 +15,7 @@ critic row is the copy's team state, padded to the largest size.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import asdict, dataclass, field, replace
 from typing import Literal, get_args
@@ -425,10 +426,7 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
 
     wall_seconds, global_step = 0.0, 0
     for phase_rows, ppo in _phases(config, rows):
-
-        def phase_log(step, metrics, phase_rows=phase_rows, offset=global_step):
-            log_update(phase_rows, offset, step, metrics)
-
+        phase_log = functools.partial(log_update, phase_rows, global_step)
         agent, summary = train_ppo(phase_rows, ppo, phase_log, agent=agent)
         wall_seconds += summary["wall_seconds"]
         global_step += summary["global_step"]

@@ -179,9 +179,9 @@ def gae(
     return advantages, advantages + values
 
 
-def _normalised(advantages: torch.Tensor, groups: torch.Tensor) -> torch.Tensor:
-    """Advantages less their mean over their std, within each group (one group: as a whole)."""
-    if bool((groups == groups[0]).all()):
+def _normalised(advantages: torch.Tensor, groups: torch.Tensor | None = None) -> torch.Tensor:
+    """Advantages less their mean over their std, within each group (None: as a whole)."""
+    if groups is None:
         return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     out = torch.empty_like(advantages)
     for group in torch.unique(groups):
@@ -239,11 +239,8 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
     spread = getattr(env, "critic_index", None)
     spread = np.arange(B) if spread is None else np.asarray(spread)
 
-    groups = getattr(env, "row_groups", None)
-    if cfg.norm_adv_per_group and groups is not None:
-        f_groups = torch.as_tensor(np.tile(np.asarray(groups), T))
-    else:
-        f_groups = torch.zeros(batch_size, dtype=torch.long)
+    groups = getattr(env, "row_groups", None) if cfg.norm_adv_per_group else None
+    f_groups = None if groups is None else torch.as_tensor(np.tile(np.asarray(groups), T))
 
     def row_values(critic_input: torch.Tensor) -> np.ndarray:
         with torch.no_grad():
@@ -306,7 +303,7 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                     clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
                 mb_adv = f_adv[mb]
                 if cfg.norm_adv:
-                    mb_adv = _normalised(mb_adv, f_groups[mb])
+                    mb_adv = _normalised(mb_adv, None if f_groups is None else f_groups[mb])
                 pg_loss = torch.max(
                     -mb_adv * ratio,
                     -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef),
