@@ -9,13 +9,15 @@ the goal. Each variant's stored dict (what mappo_critic stores) goes to --out-di
 <variant>.pt, for `benchmarks/critic_variants.py` to plan with.
 
 Variants:
-  profile          the profile as it was: 7 team sizes, one gradient clip for actor and critic
+  profile          the profile before the warm-up: 7 team sizes from the start, one gradient
+                   clip for actor and critic
   separate_clip    the same, the actor's and the critic's gradients clipped apart
   per_size_norm    separate_clip, advantages normalised within each team size
   four             4-robot teams only (64 copies), gradients clipped apart
   four_shared      4-robot teams only, one clip
   warmup           half the rows on 4-robot teams, then the 7 sizes; gradients clipped apart
-  warmup75         the same with three quarters of the rows on 4-robot teams
+  warmup75         the same with three quarters of the rows on 4-robot teams (the profile's
+                   default now)
 
 Run: .venv/bin/python benchmarks/mappo_variants.py [--variants profile four]
      [--out-dir mappo_variants] [--seed 0]
@@ -37,16 +39,17 @@ SEVEN = (2, 3, 4, 6, 8, 12, 16)
 
 
 def variant_config(name: str, seed: int) -> MappoConfig:
-    """The paper profile's MappoConfig with variant `name`'s changes."""
+    """The paper profile's MappoConfig with variant `name`'s changes (each variant sets the
+    warm-up and the clip itself, so it does not follow the profile's defaults)."""
     changes = {
         "profile": ({"team_sizes": SEVEN, "warmup_share": 0.0}, {"clip_separately": False}),
-        "separate_clip": ({"team_sizes": SEVEN}, {"clip_separately": True}),
+        "separate_clip": ({"team_sizes": SEVEN, "warmup_share": 0.0}, {"clip_separately": True}),
         "per_size_norm": (
-            {"team_sizes": SEVEN},
+            {"team_sizes": SEVEN, "warmup_share": 0.0},
             {"clip_separately": True, "norm_adv_per_group": True},
         ),
-        "four": ({"team_sizes": (4,)}, {"clip_separately": True}),
-        "four_shared": ({"team_sizes": (4,)}, {"clip_separately": False}),
+        "four": ({"team_sizes": (4,), "warmup_share": 0.0}, {"clip_separately": True}),
+        "four_shared": ({"team_sizes": (4,), "warmup_share": 0.0}, {"clip_separately": False}),
         "warmup": ({"team_sizes": SEVEN, "warmup_share": 0.5}, {"clip_separately": True}),
         "warmup75": ({"team_sizes": SEVEN, "warmup_share": 0.75}, {"clip_separately": True}),
     }

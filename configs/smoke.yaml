@@ -28,6 +28,7 @@ ops:
   mappo_critic_formation_error:   # asset check: ~20 s of MAPPO is far from formation, 3.6 m
     config:                         # on one machine and 13.5 m on another of the same kind
       max_formation_error: 100.0
+      max_goal_distance: 100.0
   guided_plans:
     config:
       repeats: 2

@@ -21,7 +21,7 @@ ASSETS = [mappo_critic, mappo_formation_error]
 # The set critic trains 7 team sizes, one copy each here: 51 rows a step, 3 updates.
 TINY = {"total_steps": 51 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
 TINY |= {"eval_episodes": 4, "hidden": 32}
-CHECK = {"max_formation_error": 100.0}
+CHECK = {"max_formation_error": 100.0, "max_goal_distance": 100.0}
 
 
 def run(instance, **overrides):
@@ -106,13 +106,18 @@ def test_stored_critic_loads_with_weights_only(instance, critic, dims):
     )
 
 
-def test_check_fails_above_its_threshold():
-    stored = {"evaluation": {"formation_error": 0.42, "success_rate": 0.5}}
-    low = mappo_formation_error(
-        config=MappoCheckConfig(max_formation_error=0.3), mappo_critic=stored
-    )
-    high = mappo_formation_error(
-        config=MappoCheckConfig(max_formation_error=0.5), mappo_critic=stored
-    )
-    assert (low.passed, high.passed) == (False, True)
-    assert low.metadata["eval_formation_error_m"].value == 0.42
+def test_check_fails_above_either_threshold():
+    # In formation (0.42 m) but 2 m and 4 m from the robots' goals: a mean of 3.0 m.
+    stored = {
+        "evaluation": {"formation_error": 0.42, "goal_distance": [2.0, 4.0], "success_rate": 0.5}
+    }
+
+    def passed(**bounds):
+        return mappo_formation_error(config=MappoCheckConfig(**bounds), mappo_critic=stored)
+
+    assert not passed(max_formation_error=0.3, max_goal_distance=5.0).passed
+    assert not passed(max_formation_error=0.5, max_goal_distance=2.9).passed
+    result = passed(max_formation_error=0.5, max_goal_distance=3.0)
+    assert result.passed
+    assert result.metadata["eval_formation_error_m"].value == 0.42
+    assert result.metadata["eval_goal_distance_m"].value == 3.0

@@ -13,6 +13,7 @@ from mrdiff.joint_state import TEAM_FEATURES, joint_state, pad_team, team_state
 from mrdiff.rl.mappo import (
     MappoConfig,
     TeamRows,
+    _phases,
     evaluate_formation,
     mappo_config_from_dict,
     policy_from_state,
@@ -187,8 +188,6 @@ def test_config_errors_name_the_bad_value():
         joint.check_team(8)
     with pytest.raises(ValueError, match=r"warmup_share must be in \[0, 1\), got 1.0"):
         MappoConfig(warmup_share=1.0)
-    with pytest.raises(ValueError, match="warmup_share 0.5 needs critic 'set'.*set warmup_share"):
-        MappoConfig(critic="joint", warmup_share=0.5)
     with pytest.raises(ValueError, match=r"warmup_team_sizes .* sizes >= 2, got \[1\]"):
         MappoConfig(warmup_team_sizes=(1,))
 
@@ -201,6 +200,7 @@ SMALL = dataclasses.replace(
     eval_team_sizes=(2, 6),
     num_envs=12,
     eval_episodes=4,
+    warmup_share=0.0,
 )
 SMALL = dataclasses.replace(SMALL, ppo=dataclasses.replace(SMALL.ppo, total_steps=48 * 64 * 6))
 
@@ -253,6 +253,9 @@ def test_a_warm_up_trains_its_sizes_first_then_every_size(trained):
     trained_apart = torch.cat([v.flatten() for v in stored["critic_state_dict"].values()])
     plain = trained["critic_state_dict"]
     assert not torch.equal(trained_apart, torch.cat([v.flatten() for v in plain.values()]))
+    # The joint critic trains its one team size throughout: the warm-up does not apply.
+    (only_phase,) = _phases(dataclasses.replace(config, critic="joint"), rows="the rows")
+    assert only_phase == ("the rows", config.ppo)
 
 
 def test_the_initial_weights_do_not_follow_the_process_thread_count():

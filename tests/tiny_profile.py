@@ -22,7 +22,9 @@ TINY_OPS = {
     "mappo_critic": {
         "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}
     },
-    "mappo_critic_formation_error": {"config": {"max_formation_error": 100.0}},
+    "mappo_critic_formation_error": {
+        "config": {"max_formation_error": 100.0, "max_goal_distance": 100.0}
+    },
 }
 
 # TINY_OPS plus the planning and execution stages: the whole pipeline in ~25 s.

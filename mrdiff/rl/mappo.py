@@ -56,8 +56,11 @@ def _paper_env() -> FormationConfig:
 
 
 def _paper_ppo() -> PPOConfig:
-    # 2M rows = 500k team steps: ~4 min on this 2-core machine beside another job.
-    return PPOConfig(total_steps=2_000_000, num_steps=64, learning_rate=1e-3, hidden=128)
+    # 2M rows = 500k team steps: ~4 min on this 2-core machine. The critic's gradient norm is
+    # 100x the actor's early on: one shared clip left the actor 1 % of its step.
+    return PPOConfig(
+        total_steps=2_000_000, num_steps=64, learning_rate=1e-3, hidden=128, clip_separately=True
+    )
 
 
 @dataclass(frozen=True)
@@ -87,10 +90,11 @@ class MappoConfig:
     runs once per robot and state, so it sets the guide's cost (benchmarks/planning_scale.py)."""
     eval_team_sizes: tuple[int, ...] = (8, 16)
     """"set" only: team sizes evaluated besides the 4-robot cross (the scenarios' teams)."""
-    warmup_share: float = 0.0
-    """"set" only: share of ppo.total_steps trained first on warmup_team_sizes alone, the
-    rest on team_sizes. Trained on every size from the start, the team learns to hold its
-    formation where it stands and never to reach its target (docs/decisions.md)."""
+    warmup_share: float = 0.75
+    """"set" only (the joint critic trains its one size throughout): share of ppo.total_steps
+    trained first on warmup_team_sizes alone, the rest on team_sizes. Trained on every size
+    from the start, the team holds its formation where it stands and never reaches its
+    target (docs/decisions.md)."""
     warmup_team_sizes: tuple[int, ...] = (4,)
     """"set" only: the team sizes of the warm-up, num_envs // len(warmup_team_sizes) copies
     each."""
@@ -115,11 +119,6 @@ class MappoConfig:
             raise ValueError(f"eval_team_sizes must be >= 2, got {list(self.eval_team_sizes)}")
         if not 0 <= self.warmup_share < 1:
             raise ValueError(f"warmup_share must be in [0, 1), got {self.warmup_share}")
-        if self.warmup_share and self.critic != "set":
-            raise ValueError(
-                f"warmup_share {self.warmup_share} needs critic 'set' (a warm-up on other team "
-                f"sizes); the {self.critic!r} critic trains one size: set warmup_share to 0"
-            )
         if not self.warmup_team_sizes or min(self.warmup_team_sizes) < 2:
             raise ValueError(
                 "warmup_team_sizes must be a non-empty list of sizes >= 2, got "
@@ -359,7 +358,7 @@ def _team_rows(config: MappoConfig, sizes: tuple[int, ...]) -> TeamRows:
 
 def _phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
     """(rows, PPO config) of each training phase: the warm-up, if any, then every size."""
-    if not config.warmup_share:
+    if not config.warmup_share or config.critic != "set":
         return [(rows, config.ppo)]
     warm = round(config.ppo.total_steps * config.warmup_share)
     return [

@@ -211,19 +211,30 @@ def mappo_critic(
 class MappoCheckConfig(EdgeConfig):
     OP: ClassVar[str] = "mappo_critic_formation_error"
     max_formation_error: float = Field(
-        1.5, ge=0, description="Largest mean final formation error (m) on the evaluation episodes."
+        1.0, ge=0, description="Largest mean final formation error (m) on the evaluation episodes."
+    )
+    max_goal_distance: float = Field(
+        3.0,
+        ge=0,
+        description="Largest mean final distance (m) of a robot to its goal on the evaluation "
+        "episodes: a team that holds its formation where it stands passes the formation bound.",
     )
 
 
 @dg.asset_check(asset=mappo_critic, blocking=True, name="formation_error")
 def mappo_formation_error(config: MappoCheckConfig, mappo_critic: dict) -> dg.AssetCheckResult:
-    """The trained team ends its evaluation episodes in formation within max_formation_error."""
-    error = float(mappo_critic["evaluation"]["formation_error"])
+    """The trained team ends its evaluation episodes in formation within max_formation_error,
+    and at its goal within max_goal_distance."""
+    evaluation = mappo_critic["evaluation"]
+    error = float(evaluation["formation_error"])
+    goal_distance = float(np.mean(evaluation["goal_distance"]))
     return dg.AssetCheckResult(
-        passed=error <= config.max_formation_error,
+        passed=error <= config.max_formation_error and goal_distance <= config.max_goal_distance,
         metadata={
             "eval_formation_error_m": error,
             "max_formation_error": config.max_formation_error,
-            "eval_success_rate": float(mappo_critic["evaluation"]["success_rate"]),
+            "eval_goal_distance_m": goal_distance,
+            "max_goal_distance": config.max_goal_distance,
+            "eval_success_rate": float(evaluation["success_rate"]),
         },
     )
