@@ -1,7 +1,7 @@
 """Paper-profile MAPPO: training wall time, the team's evaluation and the critic's sense.
 
-Trains `MappoConfig()` (the paper profile: 2M rows = 64 copies x 4 robots x 64 steps x 122
-updates) for each --seeds, then reports per seed:
+Trains `MappoConfig()` (the paper profile: 2M rows, the first three quarters on 4-robot
+teams, the rest on every team size) for each --seeds, then reports per seed:
   - training wall time and rows/s (the machine's load makes single runs vary);
   - the evaluation (128 deterministic episodes): mean, median and max final formation error,
     success rate (every robot within 0.5 m of its formation target);
