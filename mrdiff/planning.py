@@ -129,7 +129,14 @@ class Scenario:
             )
         for kind, points in (("start", self.starts()), ("goal", self.goals())):
             clearance = maze.sdf(points)
+            x0, y0, x1, y1 = maze.arena
             for robot, (point, gap) in enumerate(zip(points, clearance, strict=True)):
+                if not (x0 <= point[0] <= x1 and y0 <= point[1] <= y1):
+                    raise ScenarioError(
+                        f"scenario {self.name!r}: robot {robot}'s {kind} ({point[0]:.2f}, "
+                        f"{point[1]:.2f}) lies outside the arena {list(maze.arena)} of maze "
+                        f"{maze.name!r} ({gap:.3f} m beyond its edge)"
+                    )
                 if gap < ROBOT_RADIUS:
                     raise ScenarioError(
                         f"scenario {self.name!r}: robot {robot}'s {kind} ({point[0]:.2f}, "
