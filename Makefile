@@ -4,7 +4,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-# Local state (DESIGN section 4): the Dagster instance and the MLflow store live here.
+# Local state (docs/architecture.md, "Local state"): the Dagster instance and the MLflow
+# store live here.
 export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
 export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
 MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}

@@ -1,5 +1,6 @@
 """After two identical smoke materialisations: each asset has a computing MLflow run and a
-cache-hit run carrying the DESIGN tags, and the hit took under 10 % of the compute.
+cache-hit run carrying the run tags (docs/architecture.md, "MLflow runs"), and the hit took
+under 10 % of the compute.
 
 Usage: python .ci/check_smoke.py ASSET [ASSET ...]   (reads MRDIFF_HOME's MLflow store)
 """

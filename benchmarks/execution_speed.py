@@ -2,8 +2,9 @@
 
 Plans: by default every robot of the scenario on its own shortest route (the maze's geodesic
 route, smoothed), resampled evenly in arc length so that it spans the horizon and ends at
-its goal at t = H-1 (the data contract of DESIGN section 3), the same joint plan for every
-method and repeat; `--store` takes the latest `guided_plans` of $DAGSTER_HOME instead.
+its goal at t = H-1 (the data contract of docs/architecture.md, "Contract: trajectories"),
+the same joint plan for every method and repeat; `--store` takes the latest `guided_plans`
+of $DAGSTER_HOME instead.
 Each joint plan runs twice: as planned, all cars in one world (real car-car contacts), and
 solo, each car alone in the maze, which isolates the follower's own error from collisions.
 Prints a table per method and, last, one JSON line.

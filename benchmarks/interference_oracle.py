@@ -3,7 +3,8 @@
 For each maze and scenario it prints the interference of the oracle joint plan (every robot
 on its own smoothed shortest route, `mrdiff.oracle`) under both timings: `rest` (driven at
 the car's top speed x control period, then held at the goal: the first data set) and `span`
-(resampled evenly to the horizon, arriving at t = H-1: the data contract of DESIGN section 3).
+(resampled evenly to the horizon, arriving at t = H-1: the data contract of
+docs/architecture.md, "Contract: trajectories").
 No learned model is involved, so it runs in seconds; it is the ceiling a learned baseline
 can be compared against. A maze given for a scenario replaces the scenario's own.
 

@@ -1,6 +1,6 @@
 """The trajectory dataset: rollouts of the trained maze policy in the long-format table.
 
-Schema (DESIGN section 3), one row per trajectory and timestep:
+Schema (docs/architecture.md, "Contract: trajectories"), one row per trajectory and timestep:
 traj_id int32, t int16, x y yaw vx vy float32, start_x start_y goal_x goal_y float32.
 Every trajectory has exactly `horizon` rows and spans them: t = 0 is the start,
 at rest, t = H-1 is exactly the goal, and the robot moves at every step in between. A

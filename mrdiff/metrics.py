@@ -1,7 +1,8 @@
 """Interference rates of multi-robot plans and plan-quality measures of generated trajectories.
 
 Positions are in metres. The wall distance is `Maze.sdf` (outer boundary included), the same
-function the clearance guide differentiates. Definitions (DESIGN section 1):
+function the clearance guide differentiates. Definitions (the paper's; docs/architecture.md,
+"Metrics"):
 T_agent(i) = #{t : min_{j != i} |p_i(t) - p_j(t)| < rho_agent}, R_agent = 100 mean_i T_agent(i) / H;
 R_obs likewise with sdf(p_i(t)) < rho_obs.
 """

@@ -81,11 +81,12 @@ PLAN_SCHEMA = pa.schema(
     + [(c, pa.float32()) for c in ("x", "y", "vx", "vy", "goal_x", "goal_y", "plan_seconds")]
     + [("paired", pa.bool_()), ("attempt", pa.int16())]
 )
-"""guided_plans (DESIGN section 3) plus the robot's goal, the method's planning time of the
-repeat (its batch's wall time / repeats, plus the time of the repeat's further attempts),
-which metric_table reads, whether the repeat is one of the paired repeats (the first
-`repeats`) the rates are summarised over, and the attempt that gave the plan (0: the
-first, from the repeat's paired noise; see `PlanningConfig.attempts`)."""
+"""guided_plans (docs/architecture.md, "Contract: guided_plans"): the plans plus the robot's
+goal, the method's planning time of the repeat (its batch's wall time / repeats, plus the
+time of the repeat's further attempts), which metric_table reads, whether the repeat is one
+of the paired repeats (the first `repeats`) the rates are summarised over, and the attempt
+that gave the plan (0: the first, from the repeat's paired noise; see
+`PlanningConfig.attempts`)."""
 
 
 TEST_SCENARIOS = ("paper", "team8", "team16")

@@ -1,10 +1,11 @@
-"""One home for each default: the library's config dataclass (DESIGN section 2).
+"""One home for each default: the library's config dataclass.
 
 A stage's Dagster ``Config`` field is declared with ``library_field(LibraryConfig, "path")``:
 its default is ``LibraryConfig()``'s value at that path and its description the field's
 docstring in the library, so the launchpad, ``configs/paper.yaml`` (checked by
 tests/test_defaults.py) and a library user calling ``LibraryConfig()`` see the same numbers.
-The bounds (``ge=1`` ...) stay with the Dagster field: they are what the launchpad checks.
+The bounds (``ge=1`` ...) stay with the Dagster field: they are what the launchpad checks
+(docs/architecture.md, "Rules of the house").
 """
 
 import ast

@@ -1,4 +1,4 @@
-"""Where mrdiff keeps its local state (DESIGN section 4).
+"""Where mrdiff keeps its local state (docs/architecture.md, "Local state").
 
 Everything lives under one home directory: ``$MRDIFF_HOME``, else ``<repo root>/.mrdiff``.
 Paths are resolved at call time, not import time, so a test or a deployment can point

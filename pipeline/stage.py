@@ -1,9 +1,10 @@
 """One materialisation of an mrdiff stage: cache lookup, MLflow run, store, Dagster output.
 
 An asset body builds its mrdiff config and hands ``materialize`` a ``compute(log)``
-closure that calls one library function. ``materialize`` derives the cache key (DESIGN
-section 4), replays a finished earlier result when the key matches, and otherwise runs
-``compute`` inside an MLflow run and stores the value under the key.
+closure that calls one library function. ``materialize`` derives the cache key
+(docs/architecture.md, "Cache key"), replays a finished earlier result when the key
+matches, and otherwise runs ``compute`` inside an MLflow run and stores the value under
+the key.
 """
 
 import base64

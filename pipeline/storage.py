@@ -1,4 +1,4 @@
-"""Immutable, versioned storage of asset values (DESIGN section 4).
+"""Immutable, versioned storage of asset values (docs/architecture.md, "Asset store").
 
 One directory per (asset, version): ``<home>/store/<asset_key>/<version>/`` holding the
 value file, ``record.json`` (format, checksum, and whatever the stage recorded: MLflow run,

@@ -1,4 +1,4 @@
-"""The MLflow resource: one MLflow run per materialisation (DESIGN section 4).
+"""The MLflow resource: one run per materialisation (docs/architecture.md, "MLflow runs").
 
 Everything goes through an explicit ``MlflowClient`` rather than MLflow's fluent API, whose
 process-global active run does not mix with Dagster's executors.

@@ -1,4 +1,5 @@
-"""The data contracts of DESIGN section 3 that several tests check against."""
+"""The data contracts of docs/architecture.md, "Data contracts", that several tests check
+against."""
 
 # The asset keys, in topological order.
 ASSETS = [

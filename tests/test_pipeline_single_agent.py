@@ -57,7 +57,7 @@ def test_code_location_links_the_stages_by_lineage():
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
     parent = {k: {p.to_user_string() for p in graph.get(dg.AssetKey(k)).parent_keys} for k in keys}
-    assert parent == LINEAGE  # DESIGN section 3
+    assert parent == LINEAGE  # docs/architecture.md, "Asset keys and lineage"
     checks = {c.name for c in graph.asset_check_keys}
     assert checks == {
         "held_out_success",

@@ -1,7 +1,7 @@
 """M copies of a world stepped together on `mujoco.batch.Batch` (C++ thread pool).
 
 Only state fields (qpos, qvel, ctrl) are read or written: they are live views, while derived
-fields lag a substep (DESIGN section 5).
+fields lag a substep (docs/architecture.md, "Physics: MuJoCo 4.0.1, batched").
 """
 
 from __future__ import annotations

@@ -137,8 +137,9 @@ class TrajectoriesConfig(EdgeConfig):
     kinds={"parquet", "mlflow"},
     deps=[single_agent_policy],
     description="Trajectories of the policy: long-format parquet, one row per trajectory "
-    "and timestep (DESIGN section 3), H rows each, each time-scaled to span the horizon: "
-    "the start at t = 0, exactly the goal at t = H-1, moving throughout.",
+    "and timestep (docs/architecture.md, 'Contract: trajectories'), H rows each, each "
+    "time-scaled to span the horizon: the start at t = 0, exactly the goal at t = H-1, "
+    "moving throughout.",
 )
 def trajectories(
     context: dg.AssetExecutionContext, config: TrajectoriesConfig, mlflow: MlflowTracking
