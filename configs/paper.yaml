@@ -44,8 +44,22 @@ ops:
       maze: paper
       eval_pairs: 400             # the plan-quality check's pairs, from a seed no tuning used
       eval_seed: 20261218
-  diffusion_checkpoint_plan_quality:   # asset check
+  diffusion_checkpoint_plan_quality:   # asset check: held-out trips sampled with the wall levers
     config:
+      maze: paper
+      pairs: 400
+      seed: 20261218
+      wall_safety:
+        clearance_scale: 0.003
+        clearance_margin: 0.5
+        clearance_cap: 0.0        # 0: uncapped
+        window: 0.25
+        max_gradient: 0.0         # 0: no clip
+        projection_window: 0.0
+        candidates: 1
+        attempts: 4
+      min_wall_safe: 0.98
+      min_within_limits: 0.98
       max_wall_contact: 0.05
       max_step_factor: 1.5
       max_step_ratio: 3.0

@@ -17,6 +17,9 @@ ops:
       eval_pairs: 16
   diffusion_checkpoint_plan_quality:   # asset check: two epochs make rough plans
     config:
+      pairs: 50
+      min_wall_safe: 0.0
+      min_within_limits: 0.0
       max_wall_contact: 1.0
       max_step_factor: 1000.0
       max_step_ratio: 1000000.0

@@ -34,6 +34,7 @@ __all__ = [
     "execution_summary",
     "ContactSim",
     "paired_delta",
+    "drive_single_plans",
 ]
 
 REQUIRED_COLUMNS = ("scenario", "maze", "method", "repeat", "agent", "t", "x", "y")
@@ -171,7 +172,8 @@ def _execute_batch(maze: Maze, maze_name: str, n_cars: int, horizon: int, runs, 
     sim = ContactSim(
         maze_world(maze, n_cars, config.sim, contact_sensors=True), worlds, n_cars, config.sim
     )
-    headings = plan_headings(flat).reshape(worlds, n_cars)
+    headings = plan_headings(flat, config.follower.start_heading_distance)
+    headings = headings.reshape(worlds, n_cars)
     sim.reset(np.arange(worlds), np.concatenate([reference[:, :, 0], headings[..., None]], -1))
     follower = PurePursuit(flat, config.sim.control_period, sim.geometry, config.follower)
     states = np.empty((horizon, worlds, n_cars, 5))
@@ -222,6 +224,46 @@ def _execute_batch(maze: Maze, maze_name: str, n_cars: int, horizon: int, runs, 
     goal_xy = frame[["goal_x", "goal_y"]].to_numpy(float)
     frame["at_goal"] = np.linalg.norm(xy - goal_xy, axis=-1) < config.goal_radius
     return frame
+
+
+def drive_single_plans(
+    positions: np.ndarray,
+    goals: np.ndarray,
+    maze: str,
+    config: ExecutionConfig | None = None,
+) -> dict[str, np.ndarray]:
+    """Each single-robot plan [B, H, 2] driven by its own car in `maze` (a shipped name or a
+    path): per plan, whether the car touched a wall at any time, ended within goal_radius
+    of its goal [B, 2], and flipped; its largest tracking error (m). `clean`: no wall
+    contact at any time, not flipped, at the goal at the end."""
+    positions = np.asarray(positions, dtype=float)
+    b, horizon = positions.shape[:2]
+    table = pd.DataFrame(
+        {
+            "scenario": "single",
+            "maze": maze,
+            "method": "plan",
+            "repeat": np.repeat(np.arange(b), horizon),
+            "agent": 0,
+            "t": np.tile(np.arange(horizon), b),
+            "x": positions[..., 0].ravel(),
+            "y": positions[..., 1].ravel(),
+            "goal_x": np.repeat(np.asarray(goals, dtype=float)[:, 0], horizon),
+            "goal_y": np.repeat(np.asarray(goals, dtype=float)[:, 1], horizon),
+        }
+    )
+    runs = execute_plans(table, config).sort_values(["repeat", "t"])
+    grouped = runs.groupby("repeat", sort=True)
+    wall = grouped.wall_contact.any().to_numpy()
+    flipped = grouped.flipped.any().to_numpy()
+    at_goal = grouped.at_goal.last().to_numpy()
+    return {
+        "wall_contact": wall,
+        "at_goal": at_goal,
+        "flipped": flipped,
+        "tracking_error_max_m": grouped.tracking_error_m.max().to_numpy(),
+        "clean": ~wall & ~flipped & at_goal,
+    }
 
 
 def execution_metrics(executed: pd.DataFrame, mazes: dict[str, Maze] | None = None) -> pd.DataFrame:

@@ -64,6 +64,10 @@ class GuidanceConfig:
     """Weight of the wall-clearance term (0: value guidance only)."""
     clearance_margin: float = 0.5
     """States closer than this to a wall (m) are pushed away."""
+    clearance_cap: float | None = 2.0
+    """The wall term's shortfall is capped at this many margins, so that states deep in a
+    wall or far outside the arena are not pulled (uncapped and unclipped, the pull made the
+    sampler diverge); None: uncapped, for use with `max_gradient`."""
     separation_scale: float = 0.0
     """Weight of the analytic separation cost between robots (`mrdiff.coordination.
     separation`; 0: none). No critic: the ablation of the learned value."""
@@ -99,6 +103,8 @@ class GuidanceConfig:
                 f"one gradient scaled by Sigma_t), got space {self.space!r}; set ascent_steps "
                 "to 1 for the noisy space"
             )
+        if self.clearance_cap is not None and self.clearance_cap <= 0:
+            raise ValueError(f"clearance_cap must be positive or None, got {self.clearance_cap}")
         for name in ("clearance_margin", "separation_margin", "place_margin"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -180,8 +186,10 @@ class JointGuide:
         if self.config.clearance_scale > 0:
             # Capped at 2 margins: noisy early states far outside the arena are not pushed
             # (an uncapped pull there made the sampler diverge).
-            margin = self.config.clearance_margin
-            shortfall = (margin - self.maze.sdf_torch(positions)).clamp(0.0, 2 * margin)
+            margin, cap = self.config.clearance_margin, self.config.clearance_cap
+            shortfall = (margin - self.maze.sdf_torch(positions)).clamp(
+                0.0, None if cap is None else cap * margin
+            )
             total = total - self.config.clearance_scale * shortfall.square().sum()
         return total
 

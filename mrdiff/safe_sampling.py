@@ -17,29 +17,40 @@ import numpy as np
 import torch
 
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze
-from mrdiff.validity import check_free_point, plan_validity
+from mrdiff.metrics import plan_quality
+from mrdiff.validity import check_free_point, plan_validity, validity_summary
 
-__all__ = ["WallSafetyConfig", "sample_wall_safe"]
+__all__ = ["WallSafetyConfig", "sample_wall_safe", "held_out_validity"]
 
 
 @dataclass(frozen=True)
 class WallSafetyConfig:
-    """How single-robot plans are kept off the walls; defaults: no lever (the plain sampler)."""
+    """How single-robot plans are kept off the walls. Defaults: the levers chosen on the
+    validation trips (docs/decisions.md, "Wall-safe single-robot plans"); WallSafetyConfig(
+    clearance_scale=0, attempts=1) is the plain sampler."""
 
-    clearance_scale: float = 0.0
+    clearance_scale: float = 0.003
     """Weight of the wall cost -sum_t max(margin - sdf(p_t), 0)^2 on the predicted clean plan
     (0: off)."""
     clearance_margin: float = 0.5
     """States closer than this to a wall (m) are pushed away."""
+    clearance_cap: float | None = None
+    """Cap of each state's shortfall, in margins (None: uncapped: a state deep in a wall is
+    pushed too, where a cap of 2 margins left it)."""
     window: float = 0.25
     """Share of the reverse steps, the last ones, that the wall cost acts on."""
     max_gradient: float | None = None
     """Clip each state's shift to this norm (normalised units); None: off."""
+    projection_window: float = 0.0
+    """Share of the reverse steps, the last ones, on which each predicted state closer than
+    clearance_margin to a wall is moved out along the wall distance's gradient and the plan
+    refitted to the moved states (0: off)."""
     candidates: int = 1
     """Samples per robot drawn together; the valid one with the most clearance is kept."""
-    attempts: int = 1
+    attempts: int = 4
     """Samples per robot in all, counting the first: the plans not yet valid are sampled
     again from fresh noise until valid or out of attempts."""
 
@@ -48,6 +59,8 @@ class WallSafetyConfig:
             raise ValueError(
                 f"candidates and attempts must be >= 1, got {self.candidates}, {self.attempts}"
             )
+        if not 0.0 <= self.projection_window <= 1.0:
+            raise ValueError(f"projection_window must be in [0, 1], got {self.projection_window}")
         # The guide's own checks (scale >= 0, window in [0, 1], max_gradient > 0) apply.
         self.guidance()
 
@@ -60,7 +73,56 @@ class WallSafetyConfig:
             space="clean",
             clearance_scale=self.clearance_scale,
             clearance_margin=self.clearance_margin,
+            clearance_cap=self.clearance_cap,
         )
+
+
+class FreeSpaceProjection:
+    """A clean-space guide: on the steps t < window * T, each state of the predicted clean
+    plan closer than `margin` to a wall is moved out along the wall distance's gradient (a few
+    Newton steps on sdf = margin), and the guide's shift is the least-squares refit of the plan
+    to the moved states (the spline's control points, or the states themselves)."""
+
+    space = "clean"
+
+    def __init__(self, model: TrajectoryDiffusion, maze: Maze, *, margin: float, window: float):
+        self.model, self.maze, self.margin = model, maze, margin
+        self.below = round(window * model.config.n_steps)
+        self.low, self.high = model.low[:2], model.high[:2]
+
+    def __call__(self, x0: torch.Tensor, t: int) -> torch.Tensor:
+        if t >= self.below:
+            return torch.zeros_like(x0)
+        model = self.model
+        points = model.states(x0.detach())[..., :2]
+        for _ in range(3):
+            points = points.detach().requires_grad_(True)
+            distance = self.maze.sdf_torch(points)
+            (direction,) = torch.autograd.grad(distance.sum(), points)
+            push = (self.margin - distance).clamp(min=0.0)
+            points = points.detach() + push.detach()[..., None] * direction
+        if model.basis is not None:
+            points = fit_control_points(
+                model.basis, points, start_points=model.rest_rows, goal_points=model.goal_rows
+            )
+        shift = torch.zeros_like(x0)
+        shift[..., :2] = 2 * (points - self.low) / (self.high - self.low) - 1 - x0[..., :2]
+        return shift
+
+
+class _Chained:
+    """Clean-space guides applied one after the other, each to the plan the last one left."""
+
+    space = "clean"
+
+    def __init__(self, *guides):
+        self.guides = guides
+
+    def __call__(self, x0: torch.Tensor, t: int) -> torch.Tensor:
+        start = x0
+        for guide in self.guides:
+            x0 = x0 + guide(x0, t)
+        return x0 - start
 
 
 def _best(validity: dict, rows: int, k: int) -> np.ndarray:
@@ -89,7 +151,14 @@ def sample_wall_safe(
             check_free_point(maze, point, what=f"robot {robot}'s {kind}")
     rows, k = len(starts), config.candidates
     guidance = config.guidance()
-    guide = None if guidance.idle else JointGuide(model, guidance, n_robots=1, maze=maze)
+    guides = [] if guidance.idle else [JointGuide(model, guidance, n_robots=1, maze=maze)]
+    if config.projection_window > 0:
+        guides.append(
+            FreeSpaceProjection(
+                model, maze, margin=config.clearance_margin, window=config.projection_window
+            )
+        )
+    guide = None if not guides else guides[0] if len(guides) == 1 else _Chained(*guides)
     begin = time.perf_counter()
     plans = np.empty((rows, model.horizon, model.state_dim))
     attempt = np.zeros(rows, dtype=int)
@@ -120,3 +189,29 @@ def sample_wall_safe(
     validity["attempt"] = attempt
     validity["seconds"] = time.perf_counter() - begin
     return plans, validity
+
+
+def held_out_validity(
+    model: TrajectoryDiffusion,
+    maze: Maze,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    config: WallSafetyConfig,
+    *,
+    seed: int,
+    max_step: float,
+    dynamics=None,
+) -> tuple[dict[str, float], np.ndarray]:
+    """The plan quality (`plan_quality`) and validity summary (`validity_summary`) of the
+    plans this sampler makes for held-out trips, and the plans [B, H, state]."""
+    plans, validity = sample_wall_safe(
+        model, starts, goals, maze, config, seed=seed, dynamics=dynamics
+    )
+    quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_step)
+    summary = validity_summary(validity)
+    return {
+        **quality,
+        **summary,
+        "mean_samples": float(validity["attempt"].mean()),
+        "seconds_per_plan": validity["seconds"] / len(starts),
+    }, plans

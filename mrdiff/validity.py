@@ -23,6 +23,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from mrdiff.maze import Maze, MazeError
 from mrdiff.sim.car import ROBOT_RADIUS
+from mrdiff.stats import wilson_interval
 
 __all__ = [
     "segment_clearance",
@@ -32,6 +33,7 @@ __all__ = [
     "pair_set",
     "plan_validity",
     "validity_summary",
+    "share",
 ]
 
 _CHUNK = 8192  # segments per vectorised block: [chunk, walls, 16, 2] floats stay ~20 MB
@@ -246,9 +248,8 @@ def plan_validity(
     return out
 
 
-def _share(flags: np.ndarray, prefix: str) -> dict[str, float]:
-    from mrdiff.stats import wilson_interval
-
+def share(flags: np.ndarray, prefix: str) -> dict[str, float]:
+    """{prefix}_share of True flags, with its 95 % Wilson interval (_low, _high) and _n."""
     k, n = int(np.sum(flags)), len(flags)
     if n == 0:
         return {f"{prefix}_share": float("nan"), f"{prefix}_n": 0.0}
@@ -267,15 +268,15 @@ def validity_summary(validity: dict[str, np.ndarray], *, long_trip: float = 30.0
     long = validity["route_m"] >= long_trip
     ratio = validity["route_ratio"]
     out = {
-        **_share(validity["wall_safe"], "wall_safe"),
-        **_share(validity["wall_safe"][long], "wall_safe_long"),
-        **_share(~validity["centre_in_wall"], "centre_free"),
-        **_share(validity["valid"], "valid"),
+        **share(validity["wall_safe"], "wall_safe"),
+        **share(validity["wall_safe"][long], "wall_safe_long"),
+        **share(~validity["centre_in_wall"], "centre_free"),
+        **share(validity["valid"], "valid"),
         "deepest_penetration_m": float(validity["penetration_m"].max()),
         "route_ratio_median": float(np.median(ratio)),
         "route_ratio_max": float(ratio.max()),
         "max_step_m": float(validity["max_step_m"].max()),
     }
     if "within_limits" in validity:
-        out.update(_share(np.asarray(validity["within_limits"], bool), "within_limits"))
+        out.update(share(np.asarray(validity["within_limits"], bool), "within_limits"))
     return out

@@ -193,7 +193,7 @@ def test_knots_the_unet_cannot_take_fail_before_training(instance):
     assert mlflow_runs() == []
 
 
-def test_a_start_inside_a_wall_names_the_scenario_entry(instance, tmp_path):
+def test_a_start_outside_the_arena_names_the_scenario_entry(instance, tmp_path):
     scenario = tmp_path / "walled.yaml"
     # Robot 1 starts 1 m left of x = -15: outside the arena, in the outer wall.
     scenario.write_text(
@@ -205,5 +205,6 @@ def test_a_start_inside_a_wall_names_the_scenario_entry(instance, tmp_path):
     assert not result.success
     message = result.failure_data_for_node("guided_plans").error.cause.message
     assert f"guided_plans.config.scenarios = {str(scenario)!r} is not accepted" in message
-    assert "robot 1's start (-16.00, -11.00)" in message and "0.254 m of clearance" in message
+    assert "robot 1's start (-16.00, -11.00) lies outside the arena" in message
+    assert "(-1.000 m beyond its edge)" in message
     assert mlflow_runs() == []

@@ -144,6 +144,12 @@ def test_cars_track_a_straight_and_curved_references():
 def test_cars_start_facing_their_plans_first_move():
     refs = np.stack([STRAIGHT, STRAIGHT[:, ::-1], parked([1.0, 1.0])])
     np.testing.assert_allclose(plan_headings(refs), [0.0, math.pi / 2, 0.0], atol=1e-9)
+    # A first millimetre off the route: the first move points away, 1 m on points along it.
+    hook = STRAIGHT.copy()
+    hook[1] = hook[0] + [0.0, -0.002]
+    assert plan_headings(hook[None])[0] == pytest.approx(-math.pi / 2)
+    assert abs(plan_headings(hook[None], distance=1.0)[0]) < 0.01
+    np.testing.assert_allclose(plan_headings(refs, distance=1.0)[:2], [0.0, math.pi / 2], atol=1e-9)
 
 
 def _contact_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> set[tuple[str, str]]:

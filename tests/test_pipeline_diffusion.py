@@ -11,6 +11,7 @@ from pipeline.assets.diffusion import (
     diffusion_checkpoint,
     diffusion_plan_quality,
     max_plan_step,
+    plan_quality_passed,
 )
 from pipeline.assets.single_agent import single_agent_policy, trajectories
 from pipeline.storage import VersionedIOManager, load_latest
@@ -52,24 +53,26 @@ def test_diffusion_checkpoint_trains_is_checked_cached_and_loadable(instance):
     assert meta(second, "cache_key") == meta(first, "cache_key")
 
 
-def test_plan_quality_check_fails_on_wall_contact_or_big_steps():
+def test_plan_quality_check_fails_on_walls_dynamics_or_big_steps():
     good = {
         "start_error_m": 0.0,
         "goal_error_m": 0.0,
         "wall_contact_share": 0.01,
         "max_step_m": 0.3,
-        "plans_in_wall_share": 0.0,
         "max_step_ratio": 1.5,
+        "wall_safe_share": 0.99,
+        "within_limits_share": 1.0,
     }
 
     def check(q, **kw):
-        return diffusion_plan_quality(
-            config=DiffusionCheckConfig(**kw), diffusion_checkpoint={"quality": q}
-        ).passed
+        return plan_quality_passed(q, DiffusionCheckConfig(**kw))
 
     assert check(good)
     assert not check({**good, "wall_contact_share": 0.2})
     assert not check({**good, "max_step_m": max_plan_step() + 0.01})
     assert not check({**good, "goal_error_m": 0.3})
     assert not check({**good, "max_step_ratio": 3.5})  # a jump, e.g. next to an inpainted end
+    assert not check({**good, "wall_safe_share": 0.97})  # a body through a wall
+    assert check({**good, "wall_safe_share": 0.97}, min_wall_safe=0.95)
+    assert not check({**good, "within_limits_share": 0.9})
     assert max_plan_step() == pytest.approx(1.5 * 2.9975 * 0.14)

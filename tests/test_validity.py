@@ -3,9 +3,11 @@ import pytest
 import torch
 
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.diffusion.spline import fit_control_points
+from mrdiff.execution import drive_single_plans
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import Scenario, ScenarioError
-from mrdiff.safe_sampling import WallSafetyConfig, _best, sample_wall_safe
+from mrdiff.safe_sampling import FreeSpaceProjection, WallSafetyConfig, _best, sample_wall_safe
 from mrdiff.sim.car import ROBOT_RADIUS
 from mrdiff.validity import (
     PairSetConfig,
@@ -151,16 +153,48 @@ def tiny_model() -> TrajectoryDiffusion:
 def test_resampling_draws_again_only_the_plans_not_yet_valid():
     maze, model = load_maze("paper"), tiny_model()
     starts, goals = pair_set(maze, PairSetConfig(n=12, seed=1, max_route=20.0))
-    once, first = sample_wall_safe(model, starts, goals, maze, WallSafetyConfig(), seed=4)
+    once, first = sample_wall_safe(model, starts, goals, maze, WallSafetyConfig(attempts=1), seed=4)
     more, again = sample_wall_safe(model, starts, goals, maze, WallSafetyConfig(attempts=3), seed=4)
     kept = first["valid"]
     assert (again["attempt"][kept] == 1).all()
     assert np.array_equal(once[kept], more[kept])  # a valid first sample is kept as it is
     assert (again["attempt"][~kept] >= 2).all() and again["attempt"].max() <= 3
     assert again["valid"].sum() >= first["valid"].sum()
-    _, three = sample_wall_safe(model, starts, goals, maze, WallSafetyConfig(candidates=3))
+    _, three = sample_wall_safe(
+        model, starts, goals, maze, WallSafetyConfig(candidates=3, attempts=1)
+    )
     assert (three["attempt"] == 1).all()
     with pytest.raises(MazeError, match=r"robot 0's goal \[0.0, 0.0\] is inside a wall"):
         sample_wall_safe(model, starts[:1], np.zeros((1, 2)), maze, WallSafetyConfig())
     with pytest.raises(ValueError, match="candidates and attempts must be >= 1"):
         WallSafetyConfig(attempts=0)
+
+
+def test_the_projection_moves_only_plans_near_walls_and_only_on_its_last_steps():
+    model = tiny_model()  # 8 steps, 8 control points over 16 states
+    maze = box_maze([-0.5, -3.0, 0.5, 0.0])
+    projection = FreeSpaceProjection(model, maze, margin=0.5, window=0.5)  # steps t < 4
+    xs = torch.linspace(-3.0, 3.0, 16)
+    lines = torch.stack([torch.stack([xs, torch.full_like(xs, y)], -1) for y in (2.0, -0.5)])
+    control = fit_control_points(model.basis, lines, start_points=2)
+    x0 = 2 * (control - model.low) / (model.high - model.low) - 1
+    assert torch.equal(projection(x0, 4), torch.zeros_like(x0))  # outside its window
+    moved = x0 + projection(x0, 3)
+    before = maze.sdf(model.states(x0).numpy()).min(axis=1)
+    after = maze.sdf(model.states(moved).numpy()).min(axis=1)
+    assert after[0] == pytest.approx(before[0], abs=1e-4)  # 2 m clear: left as it was
+    # Through the wall before; the refit spline (4 free control points) cannot follow the
+    # moved states' 1 m bump, so it comes out shallower, not clear (-0.31 m -> -0.13 m).
+    assert before[1] < -0.25 and after[1] > before[1] + 0.1
+
+
+def test_a_car_drives_a_clear_plan_cleanly_and_touches_the_wall_a_plan_crosses():
+    clear = np.linspace([-12.0, -13.25], [-4.0, -13.25], 176)  # the bottom corridor, 0.3 m/s
+    through = np.linspace([-13.25, 0.0], [-9.0, 0.0], 176)  # into the left inner block
+    runs = drive_single_plans(
+        np.stack([clear, through]), np.stack([clear[-1], through[-1]]), "paper"
+    )
+    assert runs["clean"].tolist() == [True, False]
+    assert runs["wall_contact"].tolist() == [False, True]
+    assert runs["at_goal"].tolist() == [True, False]
+    assert runs["tracking_error_max_m"][0] < 0.2

@@ -17,7 +17,14 @@ TINY_OPS = {
         "config": {"epochs": 1, "dim": 8, "n_steps": 8, "batch_size": 8, "eval_pairs": 4}
     },
     "diffusion_checkpoint_plan_quality": {
-        "config": {"max_wall_contact": 1.0, "max_step_factor": 1000.0, "max_step_ratio": 1e6}
+        "config": {
+            "pairs": 4,
+            "min_wall_safe": 0.0,
+            "min_within_limits": 0.0,
+            "max_wall_contact": 1.0,
+            "max_step_factor": 1000.0,
+            "max_step_ratio": 1e6,
+        }
     },
     "mappo_critic": {
         "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}

@@ -41,8 +41,16 @@ class FollowerConfig:
     """Wheel speed added per metre the car is behind the plan's timing (1/s)."""
     window: int = 40
     """Plan states searched ahead of the current one for the nearest and look-ahead points."""
+    start_heading_distance: float = 0.0
+    """The car starts facing the first plan state at least this far (m) from its start; 0:
+    the direction of the plan's first move, which a sampled plan's first millimetres can
+    point away from its route (docs/decisions.md, "Wall-safe single-robot plans")."""
 
     def __post_init__(self) -> None:
+        if self.start_heading_distance < 0:
+            raise ValueError(
+                f"start_heading_distance must be >= 0, got {self.start_heading_distance}"
+            )
         if self.lookahead_min <= 0 or self.lookahead_time < 0 or self.speed_gain < 0:
             raise ValueError(
                 "lookahead_min must be > 0, lookahead_time and speed_gain >= 0; got "
@@ -72,9 +80,18 @@ def _last_direction(reference: np.ndarray, *, last: bool) -> np.ndarray:
     return np.where(found[:, None], direction, [1.0, 0.0])
 
 
-def plan_headings(reference: np.ndarray) -> np.ndarray:
-    """[B]: the yaw at which a car starts each plan: the direction of its first move."""
-    direction = _last_direction(np.asarray(reference, dtype=float), last=False)
+def plan_headings(reference: np.ndarray, distance: float = 0.0) -> np.ndarray:
+    """[B]: the yaw at which a car starts each plan: the direction of its first move, or with
+    distance > 0 towards its first state at least that far from the start (the first move's
+    direction where no state is)."""
+    reference = np.asarray(reference, dtype=float)
+    direction = _last_direction(reference, last=False)
+    if distance > 0:
+        offset = reference - reference[:, :1]
+        far = np.linalg.norm(offset, axis=-1) >= distance  # [B, H]
+        index = np.where(far.any(axis=1), far.argmax(axis=1), 0)
+        towards, length = _unit(offset[np.arange(len(reference)), index])
+        direction = np.where((length > 0)[:, None], towards, direction)
     return np.arctan2(direction[:, 1], direction[:, 0])
 
 

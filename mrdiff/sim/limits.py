@@ -22,7 +22,8 @@ differences, so that the car's own runs sit at the limits a plan is held to.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -40,6 +41,8 @@ __all__ = [
     "measure_car_limits",
     "plan_dynamics",
     "within_limits",
+    "check_dynamics",
+    "car_dynamics",
 ]
 
 MIN_HEADING_STEP = 1e-3
@@ -152,6 +155,26 @@ def within_limits(
     and deceleration and lateral acceleration within `limits` (default CarLimits()) times
     (1 + tolerance). The 5 % default covers the defaults' rounding down, not more; a plan with
     a NaN is never within limits."""
+    return check_dynamics(
+        positions,
+        control_period,
+        limits,
+        tolerance,
+        start_at_rest=start_at_rest,
+        end_at_rest=end_at_rest,
+    )["within_limits"]
+
+
+def check_dynamics(
+    positions: np.ndarray,
+    control_period: float,
+    limits: CarLimits | None = None,
+    tolerance: float = 0.05,
+    *,
+    start_at_rest: bool = True,
+    end_at_rest: bool = False,
+) -> dict[str, np.ndarray]:
+    """`plan_dynamics`' per-plan figures with "within_limits" [B] (`within_limits`' verdict)."""
     limits = limits or CarLimits()
     if not tolerance >= 0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance}")
@@ -159,12 +182,22 @@ def within_limits(
         positions, control_period, start_at_rest=start_at_rest, end_at_rest=end_at_rest
     )
     scale = 1 + tolerance
-    return (
+    dyn["within_limits"] = (
         (dyn["speed"] <= limits.top_speed * scale)
         & (dyn["accel"] <= limits.accel_from_rest * scale)
         & (dyn["decel"] <= limits.braking * scale)
         & (dyn["lateral"] <= limits.lateral * scale)
     )
+    return dyn
+
+
+def car_dynamics(
+    limits: CarLimits | None = None, control_period: float | None = None
+) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
+    """positions -> `check_dynamics` at the car's limits and control period (defaults: the
+    measured CarLimits and SimConfig's period): the `dynamics` that `plan_validity` takes."""
+    period = SimConfig().control_period if control_period is None else control_period
+    return functools.partial(check_dynamics, control_period=period, limits=limits)
 
 
 # --- measurement ------------------------------------------------------------------------

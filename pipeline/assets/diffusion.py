@@ -8,13 +8,15 @@ import torch
 from annotated_types import Ge
 from pydantic import Field
 
-from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
 from mrdiff.diffusion.unet import check_horizon
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import Maze
 from mrdiff.metrics import plan_quality
 from mrdiff.plots import plot_curve, plot_plans
+from mrdiff.safe_sampling import WallSafetyConfig, held_out_validity
 from mrdiff.sim.car import SimConfig, car_geometry
+from mrdiff.sim.limits import car_dynamics
 from pipeline.assets.single_agent import trajectories
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_file_digest, upstream_metadata
@@ -167,8 +169,65 @@ def diffusion_checkpoint(
     return materialize(context, mlflow, config=params, compute=compute)
 
 
+class WallSafetyFields(dg.Config):
+    """The wall levers of the single-robot sampler (`WallSafetyConfig`; 0 / 1: off)."""
+
+    clearance_scale: float = library_field(WallSafetyConfig, "clearance_scale", ge=0)
+    clearance_margin: float = library_field(WallSafetyConfig, "clearance_margin", gt=0)
+    clearance_cap: float = library_field(
+        WallSafetyConfig,
+        "clearance_cap",
+        encode=lambda cap: cap or 0.0,
+        ge=0,
+        description="Cap of each state's wall shortfall, in margins; 0: uncapped.",
+    )
+    window: float = library_field(WallSafetyConfig, "window", ge=0, le=1)
+    projection_window: float = library_field(WallSafetyConfig, "projection_window", ge=0, le=1)
+    max_gradient: float = library_field(
+        WallSafetyConfig,
+        "max_gradient",
+        encode=lambda clip: clip or 0.0,
+        ge=0,
+        description="Clip each state's shift to this norm (normalised); 0: off.",
+    )
+    candidates: int = library_field(WallSafetyConfig, "candidates", ge=1)
+    attempts: int = library_field(WallSafetyConfig, "attempts", ge=1)
+
+    def to_library(self) -> WallSafetyConfig:
+        return WallSafetyConfig(
+            **{
+                **self.model_dump(),
+                "clearance_cap": self.clearance_cap or None,
+                "max_gradient": self.max_gradient or None,
+            }
+        )
+
+
 class DiffusionCheckConfig(EdgeConfig):
+    """diffusion_checkpoint_plan_quality: held-out trips sampled as the pipeline samples
+    single-robot plans (the wall levers below), and the bounds their plans must keep."""
+
     OP: ClassVar[str] = "diffusion_checkpoint_plan_quality"
+    maze: str = Field("paper", description="Maze of the held-out trips.")
+    pairs: int = Field(
+        400, ge=1, description="Held-out trips of the maze-navigation task (not training pairs)."
+    )
+    seed: int = Field(
+        20_261_218, ge=0, description="Seed of the held-out trips and of the sampler's noise."
+    )
+    wall_safety: WallSafetyFields = Field(
+        default_factory=WallSafetyFields,
+        description="The sampler's wall levers, as the planning of single robots takes them.",
+    )
+    min_wall_safe: float = Field(
+        0.98,
+        ge=0,
+        le=1,
+        description="Least share of plans whose body clears every wall along every step.",
+    )
+    min_within_limits: float = Field(
+        0.98, ge=0, le=1, description="Least share of plans within the car's measured limits."
+    )
     max_wall_contact: float = Field(
         0.05, ge=0, le=1, description="Largest share of timesteps within rho_obs of a wall."
     )
@@ -180,21 +239,44 @@ class DiffusionCheckConfig(EdgeConfig):
     )
 
 
-# Not blocking: another maze or profile may fall short of these targets (2.5 % of plans on
-# other pairs still jump, docs/decisions.md), and the experiment downstream should still run
-# and show its numbers beside the failure.
+def plan_quality_passed(q: dict, config: DiffusionCheckConfig) -> bool:
+    """Whether held-out plans' figures `q` keep every bound of the check."""
+    return bool(
+        q["start_error_m"] < 1e-4
+        and q["goal_error_m"] < 1e-4
+        and q["wall_safe_share"] >= config.min_wall_safe
+        and q["within_limits_share"] >= config.min_within_limits
+        and q["wall_contact_share"] <= config.max_wall_contact
+        and q["max_step_m"] <= max_plan_step(config.max_step_factor)
+        and q["max_step_ratio"] <= config.max_step_ratio
+    )
+
+
+# Not blocking: another maze or profile may fall short of these targets, and the experiment
+# downstream should still run and show its numbers beside the failure.
 @dg.asset_check(asset=diffusion_checkpoint, name="plan_quality")
 def diffusion_plan_quality(
     config: DiffusionCheckConfig, diffusion_checkpoint: dict
 ) -> dg.AssetCheckResult:
-    """Held-out plans end exactly at start and goal, rarely touch walls, take car-sized steps
-    and never jump (no step over max_step_ratio times its plan's median step)."""
-    q = diffusion_checkpoint["quality"]
-    exact = q["start_error_m"] < 1e-4 and q["goal_error_m"] < 1e-4
-    passed = (
-        exact
-        and q["wall_contact_share"] <= config.max_wall_contact
-        and (q["max_step_m"] <= max_plan_step(config.max_step_factor))
-        and q["max_step_ratio"] <= config.max_step_ratio
+    """Held-out plans, sampled with the wall levers, end exactly at start and goal, keep the
+    body off every wall along every step, stay within the car's measured limits, take
+    car-sized steps and never jump (no step over max_step_ratio times its plan's median)."""
+    maze = config.checked_maze("maze")
+    levers = config.library(config.wall_safety.to_library)
+    model = from_checkpoint(diffusion_checkpoint)
+    starts, goals = MazeNavConfig().sample_pairs(
+        maze, config.pairs, np.random.default_rng(config.seed)
     )
-    return dg.AssetCheckResult(passed=bool(passed), metadata={**q, **config.model_dump()})
+    quality, _ = held_out_validity(
+        model,
+        maze,
+        starts,
+        goals,
+        levers,
+        seed=config.seed,
+        max_step=max_plan_step(),
+        dynamics=car_dynamics(),
+    )
+    metadata = {**quality, **config.model_dump(exclude={"wall_safety"})}
+    metadata |= {f"wall_safety.{k}": v for k, v in config.wall_safety.model_dump().items()}
+    return dg.AssetCheckResult(passed=plan_quality_passed(quality, config), metadata=metadata)
