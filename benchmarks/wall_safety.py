@@ -71,8 +71,10 @@ def main() -> None:
     parser.add_argument(
         "--heading-distance",
         type=float,
-        default=0.0,
-        help="with --drive: the car starts facing the first plan state this far away (m)",
+        nargs="+",
+        default=[0.0],
+        help="with --drive: the car starts facing the first plan state this far away (m); "
+        "each value drives every plan once",
     )
     parser.add_argument(
         "--smoothing", type=float, help="the model's smoothing prior tau (default: its own)"
@@ -106,12 +108,12 @@ def main() -> None:
         )
         summary = validity_summary(validity)
         if args.drive:
-            follower = FollowerConfig(start_heading_distance=args.heading_distance)
-            runs = drive_single_plans(
-                plans[..., :2], goals, "paper", ExecutionConfig(follower=follower)
-            )
-            summary |= share(runs["clean"], "car_clean")
-            summary["car_tracking_max_m"] = float(runs["tracking_error_max_m"].max())
+            for distance in args.heading_distance:
+                follower = FollowerConfig(start_heading_distance=distance)
+                runs = drive_single_plans(
+                    plans[..., :2], goals, "paper", ExecutionConfig(follower=follower)
+                )
+                summary |= share(runs["clean"], f"car_clean_{distance:g}")
         per_plan = validity["seconds"] / len(starts)
         first = first or per_plan
         row = {
@@ -145,7 +147,11 @@ def format_row(row: dict) -> str:
         f"{row['max_step_m']:.3f} m; within the car's limits {rate(row, 'within_limits')}; "
         f"valid {rate(row, 'valid')}; {row['seconds_per_plan']:.3f} s a plan "
         f"({row['time_ratio']:.2f}x), {row['mean_attempts']:.2f} samples a plan"
-        + (f"; cars clean {rate(row, 'car_clean')}" if "car_clean_n" in row else "")
+        + "".join(
+            f"; cars clean (heading at {key[10:-2]} m) {rate(row, key[:-2])}"
+            for key in row
+            if key.startswith("car_clean_") and key.endswith("_n")
+        )
     )
 
 

@@ -58,6 +58,7 @@ ops:
         projection_window: 0.0
         candidates: 1
         attempts: 4
+        max_route_ratio: 0.0      # 0: no bound
       min_wall_safe: 0.98
       min_within_limits: 0.98
       max_wall_contact: 0.05

@@ -21,7 +21,12 @@ from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze
 from mrdiff.metrics import plan_quality
-from mrdiff.validity import check_free_point, plan_validity, validity_summary
+from mrdiff.validity import (
+    body_route_length,
+    check_free_point,
+    plan_validity,
+    validity_summary,
+)
 
 __all__ = ["WallSafetyConfig", "sample_wall_safe", "held_out_validity"]
 
@@ -53,11 +58,19 @@ class WallSafetyConfig:
     attempts: int = 4
     """Samples per robot in all, counting the first: the plans not yet valid are sampled
     again from fresh noise until valid or out of attempts."""
+    max_route_ratio: float | None = None
+    """A plan longer than this times the body's shortest route is not valid either (sampled
+    again); None: no bound."""
 
     def __post_init__(self) -> None:
         if self.candidates < 1 or self.attempts < 1:
             raise ValueError(
                 f"candidates and attempts must be >= 1, got {self.candidates}, {self.attempts}"
+            )
+        if self.max_route_ratio is not None and self.max_route_ratio < 1:
+            raise ValueError(
+                f"max_route_ratio must be >= 1 (no plan is shorter than the shortest route) or "
+                f"None, got {self.max_route_ratio}"
             )
         if not 0.0 <= self.projection_window <= 1.0:
             raise ValueError(f"projection_window must be in [0, 1], got {self.projection_window}")
@@ -125,10 +138,14 @@ class _Chained:
         return x0 - start
 
 
+def _score(validity: dict) -> np.ndarray:
+    """A plan's rank among samples of its trip: valid first, then the most clearance."""
+    return validity["clearance_m"] + np.where(validity["valid"], 1e3, 0.0)
+
+
 def _best(validity: dict, rows: int, k: int) -> np.ndarray:
-    """Index into [rows * k] of each row's best candidate: valid first, then most clearance."""
-    score = validity["clearance_m"] + np.where(validity["valid"], 1e3, 0.0)
-    return (score.reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
+    """Index into [rows * k] of each row's best candidate (`_score`)."""
+    return (_score(validity).reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
 
 
 def sample_wall_safe(
@@ -144,7 +161,8 @@ def sample_wall_safe(
 ) -> tuple[np.ndarray, dict]:
     """Plans [B, H, state] (physical units) from starts to goals [B, 2], and their
     `plan_validity` (with `attempt` [B], the sample each plan was found on, and `seconds`,
-    the wall time of the whole batch)."""
+    the wall time of the whole batch). A trip whose samples are all invalid keeps its best
+    (most clearance)."""
     starts, goals = np.asarray(starts, dtype=float), np.asarray(goals, dtype=float)
     for kind, points in (("start", starts), ("goal", goals)):
         for robot, point in enumerate(points):  # refused before any sample is drawn
@@ -163,7 +181,9 @@ def sample_wall_safe(
     plans = np.empty((rows, model.horizon, model.state_dim))
     attempt = np.zeros(rows, dtype=int)
     pending = np.arange(rows)
-    validity = None
+    route = body_route_length(maze, starts, goals)  # the same for every attempt
+    best_score = np.full(rows, -np.inf)
+    bounds = {"dynamics": dynamics, "max_route_ratio": config.max_route_ratio}
     for number in range(config.attempts):
         # Attempt k's noise has its own seed, derived from (seed, k).
         draw = int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
@@ -175,17 +195,20 @@ def sample_wall_safe(
             np.tile(starts[pending], (k, 1)),
             np.tile(goals[pending], (k, 1)),
             maze,
-            dynamics=dynamics,
-            with_route=False,
+            route=np.tile(route[pending], k),
+            **bounds,
         )
         keep = _best(checked, len(pending), k)
-        plans[pending] = fresh[keep]
-        attempt[pending] = number + 1
-        still = ~checked["valid"][keep]
-        pending = pending[still]
+        # A later sample replaces an earlier one only when it is better (none is valid yet).
+        score = _score(checked)[keep]
+        better = score > best_score[pending]
+        plans[pending[better]] = fresh[keep[better]]
+        attempt[pending[better]] = number + 1
+        best_score[pending[better]] = score[better]
+        pending = pending[~checked["valid"][keep]]
         if not len(pending):
             break
-    validity = plan_validity(plans[..., :2], starts, goals, maze, dynamics=dynamics)
+    validity = plan_validity(plans[..., :2], starts, goals, maze, route=route, **bounds)
     validity["attempt"] = attempt
     validity["seconds"] = time.perf_counter() - begin
     return plans, validity

@@ -205,7 +205,8 @@ def plan_validity(
     *,
     radius: float = ROBOT_RADIUS,
     dynamics=None,
-    with_route: bool = True,
+    route: np.ndarray | None = None,
+    max_route_ratio: float | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-plan validity of single-robot plans [B, H, 2] from starts to goals [B, 2].
 
@@ -215,8 +216,8 @@ def plan_validity(
     body's shortest route; route_ratio: path length over it; max_step_m. dynamics, when given,
     is a callable positions -> dict of per-plan arrays whose "within_limits" entry is a bool
     [B] (the car's measured limits); its entries are added, and `valid` requires it.
-    with_route=False skips the shortest route (route_m and route_ratio are NaN): a sampler
-    choosing among candidates needs only what `valid` needs.
+    route [B]: the trips' `body_route_length`, when already known (a sampler drawing again
+    for the same trips). max_route_ratio, when given, is a bound `valid` also requires.
     """
     positions = np.asarray(positions, dtype=float)
     if positions.ndim != 3 or positions.shape[-1] != 2 or positions.shape[1] < 2:
@@ -225,10 +226,8 @@ def plan_validity(
         raise ValueError("positions hold NaN or inf: a plan's validity is undefined")
     clearance = segment_clearance(maze, positions[:, :-1], positions[:, 1:]).min(axis=1)
     steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
-    if with_route:
+    if route is None:
         route = body_route_length(maze, starts, goals, radius=radius)
-    else:
-        route = np.full(len(positions), np.nan)
     out = {
         "clearance_m": clearance,
         "wall_safe": clearance >= radius,
@@ -240,6 +239,8 @@ def plan_validity(
         "goal_error_m": np.linalg.norm(positions[:, -1] - goals, axis=-1),
     }
     valid = out["wall_safe"].copy()
+    if max_route_ratio is not None:
+        valid &= out["route_ratio"] <= max_route_ratio
     if dynamics is not None:
         measured = dynamics(positions)
         out.update(measured)

@@ -7,7 +7,13 @@ from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.execution import drive_single_plans
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import Scenario, ScenarioError
-from mrdiff.safe_sampling import FreeSpaceProjection, WallSafetyConfig, _best, sample_wall_safe
+from mrdiff.safe_sampling import (
+    FreeSpaceProjection,
+    WallSafetyConfig,
+    _best,
+    _score,
+    sample_wall_safe,
+)
 from mrdiff.sim.car import ROBOT_RADIUS
 from mrdiff.validity import (
     PairSetConfig,
@@ -158,7 +164,9 @@ def test_resampling_draws_again_only_the_plans_not_yet_valid():
     kept = first["valid"]
     assert (again["attempt"][kept] == 1).all()
     assert np.array_equal(once[kept], more[kept])  # a valid first sample is kept as it is
-    assert (again["attempt"][~kept] >= 2).all() and again["attempt"].max() <= 3
+    # Every other trip keeps the best of its 3 samples: never worse than its first.
+    assert (_score(again) >= _score(first)).all() and again["attempt"].max() <= 3
+    assert (~kept).any()  # the untrained model leaves trips to sample again
     assert again["valid"].sum() >= first["valid"].sum()
     _, three = sample_wall_safe(
         model, starts, goals, maze, WallSafetyConfig(candidates=3, attempts=1)

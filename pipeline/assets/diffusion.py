@@ -192,6 +192,14 @@ class WallSafetyFields(dg.Config):
     )
     candidates: int = library_field(WallSafetyConfig, "candidates", ge=1)
     attempts: int = library_field(WallSafetyConfig, "attempts", ge=1)
+    max_route_ratio: float = library_field(
+        WallSafetyConfig,
+        "max_route_ratio",
+        encode=lambda bound: bound or 0.0,
+        ge=0,
+        description="A plan longer than this times the body's shortest route is sampled "
+        "again; 0: no bound.",
+    )
 
     def to_library(self) -> WallSafetyConfig:
         return WallSafetyConfig(
@@ -199,6 +207,7 @@ class WallSafetyFields(dg.Config):
                 **self.model_dump(),
                 "clearance_cap": self.clearance_cap or None,
                 "max_gradient": self.max_gradient or None,
+                "max_route_ratio": self.max_route_ratio or None,
             }
         )
 
