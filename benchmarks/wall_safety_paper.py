@@ -24,7 +24,7 @@ import torch
 
 from mrdiff.critic import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.guidance import GuidanceConfig, JointGuide
+from mrdiff.guidance import JointGuide
 from mrdiff.maze import load_maze
 from mrdiff.metrics import interference
 from mrdiff.planning import PlanningConfig, load_scenario
