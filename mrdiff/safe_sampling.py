@@ -1,9 +1,11 @@
 """Single-robot plans that keep the body off the walls: the levers on the sampler.
 
-Three levers, each a field of `WallSafetyConfig` and each measured on the validation trips
+The levers, each a field of `WallSafetyConfig` and each measured on the validation trips
 (`benchmarks/wall_safety.py`, docs/decisions.md "Wall-safe single-robot plans"):
 - a wall cost on the last steps, in the clean space, with each state's shift clipped
-  (`GuidanceConfig`'s clearance term and `max_gradient`, as MPD guides);
+  (`GuidanceConfig`'s clearance term and `max_gradient`, as MPD guides), its shift
+  optionally passed through the model's smoothing prior;
+- each predicted state near a wall projected out and the plan refitted, on the last steps;
 - K candidates per robot sampled together, the best by `plan_validity` kept;
 - resampling, from fresh noise, only the plans that are not yet valid, up to `attempts`.
 """
@@ -49,6 +51,10 @@ class WallSafetyConfig:
     """Share of the reverse steps, the last ones, that the wall cost acts on."""
     max_gradient: float | None = None
     """Clip each state's shift to this norm (normalised units); None: off."""
+    smooth_shift: bool = False
+    """Pass the wall cost's shift of each predicted clean plan through the model's smoothing
+    prior too (the linear map it applies to the network's prediction), so that a push out of
+    a wall is spread over the plan instead of making a jump; needs a model with smoothing."""
     projection_window: float = 0.0
     """Share of the reverse steps, the last ones, on which each predicted state closer than
     clearance_margin to a wall is moved out along the wall distance's gradient and the plan
@@ -123,6 +129,20 @@ class FreeSpaceProjection:
         return shift
 
 
+class _SmoothedShift:
+    """A clean-space guide whose shift of the positions goes through `smoother` [L, L]."""
+
+    space = "clean"
+
+    def __init__(self, guide, smoother: torch.Tensor):
+        self.guide, self.smoother = guide, smoother
+
+    def __call__(self, x0: torch.Tensor, t: int) -> torch.Tensor:
+        shift = self.guide(x0, t)
+        shift[..., :2] = self.smoother @ shift[..., :2]
+        return shift
+
+
 class _Chained:
     """Clean-space guides applied one after the other, each to the plan the last one left."""
 
@@ -170,6 +190,10 @@ def sample_wall_safe(
     rows, k = len(starts), config.candidates
     guidance = config.guidance()
     guides = [] if guidance.idle else [JointGuide(model, guidance, n_robots=1, maze=maze)]
+    if config.smooth_shift and guides:
+        if model.smoother is None:
+            raise ValueError("smooth_shift needs a model with a smoothing prior (smoothing > 0)")
+        guides[0] = _SmoothedShift(guides[0], model.smoother)
     if config.projection_window > 0:
         guides.append(
             FreeSpaceProjection(

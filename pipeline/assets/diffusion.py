@@ -286,6 +286,7 @@ def diffusion_plan_quality(
         max_step=max_plan_step(),
         dynamics=car_dynamics(),
     )
-    metadata = {**quality, **config.model_dump(exclude={"wall_safety"})}
-    metadata |= {f"wall_safety.{k}": v for k, v in config.wall_safety.model_dump().items()}
+    # The config apart from the figures (max_step_ratio names both), its levers flattened.
+    settings = {**config.model_dump(exclude={"wall_safety"}), **config.wall_safety.model_dump()}
+    metadata = {**quality, **{f"config.{k}": v for k, v in settings.items()}}
     return dg.AssetCheckResult(passed=plan_quality_passed(quality, config), metadata=metadata)
