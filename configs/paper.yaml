@@ -55,6 +55,7 @@ ops:
         clearance_cap: 0.0        # 0: uncapped
         window: 0.25
         max_gradient: 0.0         # 0: no clip
+        smooth_shift: false
         projection_window: 0.0
         candidates: 1
         attempts: 4

@@ -6,14 +6,17 @@ import torch
 from tiny_profile import TINY_OPS
 
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.safe_sampling import WallSafetyConfig
 from pipeline.assets.diffusion import (
     DiffusionCheckConfig,
+    WallSafetyFields,
     diffusion_checkpoint,
     diffusion_plan_quality,
     max_plan_step,
     plan_quality_passed,
 )
 from pipeline.assets.single_agent import single_agent_policy, trajectories
+from pipeline.edge import ConfigFieldError
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
@@ -75,4 +78,14 @@ def test_plan_quality_check_fails_on_walls_dynamics_or_big_steps():
     assert not check({**good, "wall_safe_share": 0.97})  # a body through a wall
     assert check({**good, "wall_safe_share": 0.97}, min_wall_safe=0.95)
     assert not check({**good, "within_limits_share": 0.9})
+
+
+def test_the_checks_wall_levers_are_the_library_defaults_and_zero_means_off():
+    assert WallSafetyFields().to_library() == WallSafetyConfig()
+    fields = WallSafetyFields(clearance_cap=2.0, max_gradient=0.0, max_route_ratio=1.5)
+    levers = fields.to_library()
+    assert (levers.clearance_cap, levers.max_gradient, levers.max_route_ratio) == (2.0, None, 1.5)
+    message = r"plan_quality.config.wall_safety.attempts = 0 is not accepted: .* greater than"
+    with pytest.raises(ConfigFieldError, match=message):
+        DiffusionCheckConfig(wall_safety={"attempts": 0})
     assert max_plan_step() == pytest.approx(1.5 * 2.9975 * 0.14)

@@ -147,22 +147,13 @@ def within_limits(
     control_period: float,
     limits: CarLimits | None = None,
     tolerance: float = 0.05,
-    *,
-    start_at_rest: bool = True,
-    end_at_rest: bool = False,
+    **rest: bool,
 ) -> np.ndarray:
     """bool [B]: True where the plan's every step keeps its speed, longitudinal acceleration
     and deceleration and lateral acceleration within `limits` (default CarLimits()) times
     (1 + tolerance). The 5 % default covers the defaults' rounding down, not more; a plan with
-    a NaN is never within limits."""
-    return check_dynamics(
-        positions,
-        control_period,
-        limits,
-        tolerance,
-        start_at_rest=start_at_rest,
-        end_at_rest=end_at_rest,
-    )["within_limits"]
+    a NaN is never within limits. `rest`: start_at_rest, end_at_rest (`plan_dynamics`)."""
+    return check_dynamics(positions, control_period, limits, tolerance, **rest)["within_limits"]
 
 
 def check_dynamics(

@@ -169,36 +169,32 @@ def diffusion_checkpoint(
     return materialize(context, mlflow, config=params, compute=compute)
 
 
+def _zero_is_none(name: str, description: str):
+    """A WallSafetyConfig field whose None (off) is 0 in Dagster's config."""
+    return library_field(
+        WallSafetyConfig, name, encode=lambda value: value or 0.0, ge=0, description=description
+    )
+
+
 class WallSafetyFields(dg.Config):
     """The wall levers of the single-robot sampler (`WallSafetyConfig`; 0 / 1: off)."""
 
     clearance_scale: float = library_field(WallSafetyConfig, "clearance_scale", ge=0)
     clearance_margin: float = library_field(WallSafetyConfig, "clearance_margin", gt=0)
-    clearance_cap: float = library_field(
-        WallSafetyConfig,
-        "clearance_cap",
-        encode=lambda cap: cap or 0.0,
-        ge=0,
-        description="Cap of each state's wall shortfall, in margins; 0: uncapped.",
+    clearance_cap: float = _zero_is_none(
+        "clearance_cap", "Cap of each state's wall shortfall, in margins; 0: uncapped."
     )
     window: float = library_field(WallSafetyConfig, "window", ge=0, le=1)
+    smooth_shift: bool = library_field(WallSafetyConfig, "smooth_shift")
     projection_window: float = library_field(WallSafetyConfig, "projection_window", ge=0, le=1)
-    max_gradient: float = library_field(
-        WallSafetyConfig,
-        "max_gradient",
-        encode=lambda clip: clip or 0.0,
-        ge=0,
-        description="Clip each state's shift to this norm (normalised); 0: off.",
+    max_gradient: float = _zero_is_none(
+        "max_gradient", "Clip each state's shift to this norm (normalised); 0: off."
     )
     candidates: int = library_field(WallSafetyConfig, "candidates", ge=1)
     attempts: int = library_field(WallSafetyConfig, "attempts", ge=1)
-    max_route_ratio: float = library_field(
-        WallSafetyConfig,
+    max_route_ratio: float = _zero_is_none(
         "max_route_ratio",
-        encode=lambda bound: bound or 0.0,
-        ge=0,
-        description="A plan longer than this times the body's shortest route is sampled "
-        "again; 0: no bound.",
+        "A plan longer than this times the body's shortest route is sampled again; 0: no bound.",
     )
 
     def to_library(self) -> WallSafetyConfig:
