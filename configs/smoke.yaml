@@ -17,7 +17,7 @@ ops:
       eval_pairs: 16
   diffusion_checkpoint_plan_quality:   # asset check: two epochs make rough plans
     config:
-      pairs: 50
+      pairs: 16                 # as eval_pairs: the smoke model plans roughly
       min_wall_safe: 0.0
       min_within_limits: 0.0
       max_wall_contact: 1.0
