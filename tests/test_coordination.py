@@ -12,10 +12,11 @@ import torch
 from mrdiff.coordination.collisions import joint_conflicts, pair_step_distances
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
-from mrdiff.coordination.separation import place_cost, separation_cost
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.evaluation import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide
+from mrdiff.guidance.place import place_cost
+from mrdiff.guidance.separation import separation_cost
 from mrdiff.maze import Maze
 from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
 from mrdiff.stats import wilson_interval

@@ -1,7 +1,6 @@
 """Collision-free coordination of robots that plan with one single-robot diffusion model.
 
 collisions  whether a joint plan is collision-free (states and steps), the field's measure;
-separation  the analytic pairwise separation cost, the alternative to a learned critic;
 prioritized robots sampled one after another, each guided away from the fixed earlier plans;
 retiming    robots re-timed along their own paths in priority order (path-velocity).
 """

@@ -60,11 +60,9 @@ def prioritized_sample(
     schedule, visits = model.sampling_plan(steps)
     network = model.sampling_network(x, torch.zeros(len(x), dtype=torch.long), cond)
     guided_below = round(guidance.window * model.config.n_steps)
-    for t, index, row in visits:
-        if t < guided_below:
-            break
-        x = model.reverse_step(x, t, cond, step_noise[row], None, schedule, index, network)
+    early = [visit for visit in visits if visit[0] >= guided_below]
     late = [visit for visit in visits if visit[0] < guided_below]
+    x = model.denoise(x, cond, early, schedule, network, step_noise=step_noise)
     repeats = len(x) // n_robots
     plans = torch.zeros(len(x), model.horizon, model.state_dim)
     done: list[int] = []
@@ -72,10 +70,9 @@ def prioritized_sample(
         rows = torch.arange(repeats) * n_robots + int(robot)
         fixed = plans.reshape(repeats, n_robots, *plans.shape[1:])[:, done, :, :2]
         guide = JointGuide(model, guidance, n_robots=1, maze=maze, fixed=fixed)
-        mine = x[rows]
-        for t, index, row in late:
-            noise = step_noise[row][rows]
-            mine = model.reverse_step(mine, t, cond[rows], noise, guide, schedule, index, network)
+        mine = model.denoise(
+            x[rows], cond[rows], late, schedule, network, guide, step_noise[:, rows]
+        )
         plans[rows] = model.finish(mine, starts[rows], goals[rows])
         done.append(int(robot))
     return plans

@@ -433,6 +433,23 @@ class TrajectoryDiffusion:
     def _ddpm(self, x, cond, generator, guide: Guide | None, step_noise=None, steps=None):
         schedule, visits = self.sampling_plan(steps)
         network = self.sampling_network(x, torch.zeros(len(x), dtype=torch.long), cond)
+        return self.denoise(x, cond, visits, schedule, network, guide, step_noise, generator)
+
+    @torch.no_grad()
+    def denoise(
+        self,
+        x: torch.Tensor,
+        cond: torch.Tensor,
+        visits: list[tuple],
+        schedule: NoiseSchedule,
+        network,
+        guide: Guide | None = None,
+        step_noise: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """The sampler loop: `reverse_step` at each of `visits` (`sampling_plan`'s, all or a
+        run of them) in turn, from normalised x [B, length, state]. Each step's noise is
+        step_noise's row of that step when given ([T, B, ...]), else drawn from `generator`."""
         for t, index, row in visits:
             drawn = step_noise is None
             noise = torch.randn(x.shape, generator=generator) if drawn else step_noise[row]
