@@ -48,6 +48,7 @@ from mrdiff.sim.car import ROBOT_RADIUS
 __all__ = [
     "Scenario",
     "ScenarioError",
+    "check_methods_fit",
     "load_scenario",
     "shipped_scenarios",
     "Method",
@@ -100,30 +101,68 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Scenario:
-    """N robots as a group: robot i goes from start + offsets[i] to goal + offsets[i]."""
+    """N robots, each with its own start and goal (`robots`), or as a formation: robot i goes
+    from start + offsets[i] to goal + offsets[i] (the paper's form, a shorthand)."""
 
     name: str
-    start: tuple[float, float]
-    """Group centroid at the start (m)."""
-    goal: tuple[float, float]
-    """Group centroid at the goal (m)."""
-    offsets: tuple[tuple[float, float], ...]
-    """Each robot's place relative to the centroid, the same at start and goal (m)."""
+    start: tuple[float, float] | None = None
+    """Formation: the group centroid at the start (m)."""
+    goal: tuple[float, float] | None = None
+    """Formation: the group centroid at the goal (m)."""
+    offsets: tuple[tuple[float, float], ...] | None = None
+    """Formation: each robot's place relative to the centroid, the same at start and goal (m)."""
     maze: str = "paper"
     """Shipped maze name or path of a maze YAML file."""
+    robots: tuple[tuple[tuple[float, float], tuple[float, float]], ...] | None = None
+    """Per-robot problems: each robot's (start, goal) (m); None for a formation."""
+
+    def __post_init__(self) -> None:
+        formation = (self.start, self.goal, self.offsets)
+        if self.robots is None and any(part is None for part in formation):
+            raise ScenarioError(
+                f"scenario {self.name!r}: give robots (each its start and goal) or a formation "
+                f"(start, goal and offsets)"
+            )
+        if self.robots is not None and any(part is not None for part in formation):
+            raise ScenarioError(
+                f"scenario {self.name!r}: give robots or a formation (start, goal, offsets), "
+                "not both"
+            )
+
+    def definition(self) -> dict:
+        """The scenario as a plain dict of the fields its form uses (a formation's is the
+        same dict as before per-robot problems existed, so cache keys stay)."""
+        unused = ("robots",) if self.is_formation else ("start", "goal", "offsets")
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in unused}
+
+    @property
+    def is_formation(self) -> bool:
+        """Whether the robots keep places around a shared target (what the MAPPO critic
+        values); False for per-robot problems."""
+        return self.robots is None
 
     @property
     def n_robots(self) -> int:
-        return len(self.offsets)
+        return len(self.offsets) if self.is_formation else len(self.robots)
 
     def starts(self) -> np.ndarray:
+        if not self.is_formation:
+            return np.array([start for start, _ in self.robots], dtype=float).reshape(-1, 2)
         return np.asarray(self.start, dtype=float) + np.asarray(self.offsets, dtype=float)
 
     def goals(self) -> np.ndarray:
+        if not self.is_formation:
+            return np.array([goal for _, goal in self.robots], dtype=float).reshape(-1, 2)
         return np.asarray(self.goal, dtype=float) + np.asarray(self.offsets, dtype=float)
 
+    def group_goal(self) -> np.ndarray:
+        """The formation's goal, or the centroid of the robots' goals."""
+        return np.asarray(self.goal, dtype=float) if self.is_formation else self.goals().mean(0)
+
     def validate(self, maze: Maze) -> None:
-        """Every start and goal lies in free space with at least one robot radius of clearance."""
+        """Every start and goal lies in the arena with at least one robot radius of clearance
+        to the walls, and two radii (rho_agent: bodies apart) from every other robot's start
+        or goal of the same kind."""
         if self.n_robots < 2:
             raise ScenarioError(
                 f"scenario {self.name!r}: needs at least 2 robots, got {self.n_robots}"
@@ -144,6 +183,16 @@ class Scenario:
                         f"{point[1]:.2f}) is {gap:.3f} m from a wall in maze {maze.name!r}; it "
                         f"needs at least the robot radius {ROBOT_RADIUS} m of clearance"
                     )
+            gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
+            gaps[np.diag_indices(len(points))] = np.inf
+            i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
+            if gaps[i, j] < 2 * ROBOT_RADIUS:
+                i, j = sorted((int(i), int(j)))
+                raise ScenarioError(
+                    f"scenario {self.name!r}: robot {i}'s {kind} ({points[i, 0]:.2f}, "
+                    f"{points[i, 1]:.2f}) is {gaps[i, j]:.3f} m from robot {j}'s "
+                    f"({points[j, 0]:.2f}, {points[j, 1]:.2f}); bodies need {2 * ROBOT_RADIUS} m"
+                )
 
 
 def shipped_scenarios() -> list[str]:
@@ -157,22 +206,44 @@ def _pair(value, where: str) -> tuple[float, float]:
     return float(value[0]), float(value[1])
 
 
-def scenario_from_dict(raw: dict, *, source: str = "<dict>") -> Scenario:
-    keys = {"name", "maze", "start", "goal", "offsets"}
-    if not isinstance(raw, dict) or set(raw) - keys or not {"start", "goal", "offsets"} <= set(raw):
+def _robot(value, where: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    if not isinstance(value, dict) or set(value) != {"start", "goal"}:
         raise ScenarioError(
-            f"{source}: a scenario is a mapping with keys start, goal, offsets (required) and "
-            f"name, maze; got {raw!r}"
+            f"{where} must be a mapping {{start: [x, y], goal: [x, y]}}, got {value!r}"
         )
+    return _pair(value["start"], f"{where}: start"), _pair(value["goal"], f"{where}: goal")
+
+
+def scenario_from_dict(raw: dict, *, source: str = "<dict>") -> Scenario:
+    """A scenario of either form: `robots: [{start: [x, y], goal: [x, y]}, ...]`, or the
+    formation `start`, `goal`, `offsets`; both may name their `name` and `maze`."""
+    keys = {"name", "maze", "start", "goal", "offsets", "robots"}
+    formation = {"start", "goal", "offsets"}
+    ok = isinstance(raw, dict) and not set(raw) - keys
+    ok = ok and (set(raw) & formation == formation) != ("robots" in raw)
+    if not ok or ("robots" in raw and set(raw) & formation):
+        raise ScenarioError(
+            f"{source}: a scenario is a mapping with robots (a list of {{start, goal}}) or with "
+            f"start, goal, offsets (a formation), and name, maze; got {raw!r}"
+        )
+    name, maze = str(raw.get("name", Path(source).stem)), str(raw.get("maze", "paper"))
+    if "robots" in raw:
+        robots = raw["robots"]
+        if not isinstance(robots, list) or not robots:
+            raise ScenarioError(
+                f"{source}: robots must be a list of {{start, goal}}, got {robots!r}"
+            )
+        entries = tuple(_robot(r, f"{source}: robot {i}") for i, r in enumerate(robots))
+        return Scenario(name=name, maze=maze, robots=entries)
     offsets = raw["offsets"]
     if not isinstance(offsets, list) or not offsets:
         raise ScenarioError(f"{source}: offsets must be a list of [x, y], got {offsets!r}")
     return Scenario(
-        name=str(raw.get("name", Path(source).stem)),
+        name=name,
         start=_pair(raw["start"], f"{source}: start"),
         goal=_pair(raw["goal"], f"{source}: goal"),
         offsets=tuple(_pair(o, f"{source}: offset {i}") for i, o in enumerate(offsets)),
-        maze=str(raw.get("maze", "paper")),
+        maze=maze,
     )
 
 
@@ -361,6 +432,7 @@ def plan_scenario(
     re-timing share one sample (their plan seconds include it)."""
     maze = maze or load_maze(scenario.maze)
     scenario.validate(maze)
+    check_methods_fit(scenario, config.methods)
     model.sampling_times(config.sampling_steps)  # a bad step count fails before any plan
     n = scenario.n_robots
     counts = {m: config.plans_of(m) for m in config.methods}
@@ -413,6 +485,17 @@ def plan_scenario(
             if progress is not None:
                 progress(method, float(seconds.mean()))
     return pd.concat(frames, ignore_index=True)
+
+
+def check_methods_fit(scenario: Scenario, methods: tuple[str, ...]) -> None:
+    """Refuse the MAPPO-guided methods on a scenario whose robots have their own goals: the
+    critic values a formation's places around one target, which such a problem has not."""
+    valued = [m for m in methods if METHOD_SPECS[m].value]
+    if valued and not scenario.is_formation:
+        raise ScenarioError(
+            f"scenario {scenario.name!r} gives each robot its own goal, and methods {valued} "
+            "guide by the MAPPO critic's value of a formation; plan it without them"
+        )
 
 
 def _noise(model: TrajectoryDiffusion, rows: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -472,7 +555,7 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             starts,
             goals,
             n_robots=scenario.n_robots,
-            order=priority_order(scenario.starts(), np.asarray(scenario.goal)),
+            order=priority_order(scenario.starts(), scenario.group_goal()),
             guidance=guide_config,
             maze=maze,
             initial_noise=noise,
@@ -486,8 +569,8 @@ def _sample(model, critic, scenario, maze, method, config, noise, step_noise) ->
             guide_config,
             n_robots=scenario.n_robots,
             critic=critic if guide_config.scale > 0 else None,
-            target=torch.tensor(scenario.goal),
-            offsets=torch.tensor(scenario.offsets),
+            target=torch.tensor(scenario.goal) if scenario.is_formation else None,
+            offsets=torch.tensor(scenario.offsets) if scenario.is_formation else None,
             maze=maze,
             places=torch.tensor(np.stack([scenario.starts(), scenario.goals()], axis=1)),
         )

@@ -208,3 +208,18 @@ def test_a_start_outside_the_arena_names_the_scenario_entry(instance, tmp_path):
     assert "robot 1's start (-16.00, -11.00) lies outside the arena" in message
     assert "(-1.000 m beyond its edge)" in message
     assert mlflow_runs() == []
+
+
+def test_a_problem_of_own_goals_refuses_the_critics_methods_before_planning(instance, tmp_path):
+    problem = tmp_path / "swap.yaml"
+    problem.write_text(
+        "name: swap\nrobots:\n  - {start: [-11, -11], goal: [11, 11]}\n"
+        "  - {start: [11, 11], goal: [-11, -11]}\n"
+    )
+    ops = {"guided_plans": {"config": {"scenarios": ["paper", str(problem)]}}}
+    result = materialize(instance, [guided_plans], ops)
+    assert not result.success
+    message = result.failure_data_for_node("guided_plans").error.cause.message
+    assert f"guided_plans.config.scenarios = {str(problem)!r} is not accepted" in message
+    assert "scenario 'swap' gives each robot its own goal, and methods ['guided'," in message
+    assert mlflow_runs() == []

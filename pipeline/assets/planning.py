@@ -1,6 +1,5 @@
 """Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
 
-import dataclasses
 from typing import ClassVar, get_args
 
 import dagster as dg
@@ -22,6 +21,7 @@ from mrdiff.planning import (
     PlanningConfig,
     Scenario,
     ScenarioError,
+    check_methods_fit,
     load_scenario,
     plan_scenario,
 )
@@ -173,10 +173,10 @@ def guided_plans(
     context: dg.AssetExecutionContext, config: GuidedPlansConfig, mlflow: MlflowTracking
 ) -> dg.Output:
     library_config = config.library(config.to_library)  # before anything is loaded
-    scenarios, mazes = checked_scenarios(config.scenarios)
+    scenarios, mazes = checked_scenarios(config.scenarios, methods=library_config.methods)
     # The cache key must change when a scenario or maze *file* changes, not only its path.
     resolved = {
-        "scenario_definitions": [dataclasses.asdict(s) for s in scenarios],
+        "scenario_definitions": [s.definition() for s in scenarios],
         "maze_digests": {name: maze_digest(maze) for name, maze in mazes.items()},
     }
 
@@ -223,16 +223,21 @@ def guided_plans(
 
 
 def checked_scenarios(
-    entries: list[str], *, op: str = "guided_plans", field: str = "scenarios"
+    entries: list[str],
+    *,
+    op: str = "guided_plans",
+    field: str = "scenarios",
+    methods: tuple[str, ...] = (),
 ) -> tuple[list[Scenario], dict[str, Maze]]:
-    """The scenarios and their mazes, each start and goal checked free, before any compute;
-    a bad entry is reported as ``op``'s config ``field``."""
+    """The scenarios and their mazes, each start and goal checked free and `methods` checked
+    to fit each, before any compute; a bad entry is reported as ``op``'s config ``field``."""
     scenarios, mazes = [], {}
     for entry in entries:
         try:
             scenario = load_scenario(entry)
             maze = load_maze(scenario.maze)
             scenario.validate(maze)
+            check_methods_fit(scenario, methods)
         except (ScenarioError, MazeError) as exc:
             raise field_error(op, field, entry, str(exc)) from None
         if scenario.name in mazes:

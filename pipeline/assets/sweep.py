@@ -136,7 +136,7 @@ def lambda_sweep(
     # change the plans' meaning).
     settings = {
         **config.model_dump(exclude={"torch_threads"}),
-        "scenario_definitions": [dataclasses.asdict(s) for s in scenarios],
+        "scenario_definitions": [s.definition() for s in scenarios],
         "maze_digests": {name: maze_digest(maze) for name, maze in mazes.items()},
     }
     # The partition's lambda is part of the config, hence of the cache key.
