@@ -44,6 +44,7 @@ from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
 from mrdiff.numerics import flush_subnormals, torch_threads
 from mrdiff.sim.car import ROBOT_RADIUS
+from mrdiff.validity import check_free_point
 
 __all__ = [
     "Scenario",
@@ -168,30 +169,18 @@ class Scenario:
                 f"scenario {self.name!r}: needs at least 2 robots, got {self.n_robots}"
             )
         for kind, points in (("start", self.starts()), ("goal", self.goals())):
-            clearance = maze.sdf(points)
-            x0, y0, x1, y1 = maze.arena
-            for robot, (point, gap) in enumerate(zip(points, clearance, strict=True)):
-                if not (x0 <= point[0] <= x1 and y0 <= point[1] <= y1):
-                    raise ScenarioError(
-                        f"scenario {self.name!r}: robot {robot}'s {kind} ({point[0]:.2f}, "
-                        f"{point[1]:.2f}) lies outside the arena {list(maze.arena)} of maze "
-                        f"{maze.name!r} ({gap:.3f} m beyond its edge)"
-                    )
-                if gap < ROBOT_RADIUS:
-                    raise ScenarioError(
-                        f"scenario {self.name!r}: robot {robot}'s {kind} ({point[0]:.2f}, "
-                        f"{point[1]:.2f}) is {gap:.3f} m from a wall in maze {maze.name!r}; it "
-                        f"needs at least the robot radius {ROBOT_RADIUS} m of clearance"
-                    )
+            for robot, point in enumerate(points):
+                what = f"scenario {self.name!r}: robot {robot}'s {kind}"
+                check_free_point(maze, point, what=what, error=ScenarioError)
             gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
             gaps[np.diag_indices(len(points))] = np.inf
             i, j = np.unravel_index(np.argmin(gaps), gaps.shape)
             if gaps[i, j] < 2 * ROBOT_RADIUS:
                 i, j = sorted((int(i), int(j)))
                 raise ScenarioError(
-                    f"scenario {self.name!r}: robot {i}'s {kind} ({points[i, 0]:.2f}, "
-                    f"{points[i, 1]:.2f}) is {gaps[i, j]:.3f} m from robot {j}'s "
-                    f"({points[j, 0]:.2f}, {points[j, 1]:.2f}); bodies need {2 * ROBOT_RADIUS} m"
+                    f"scenario {self.name!r}: robot {i}'s {kind} {points[i].tolist()} is "
+                    f"{gaps[i, j]:.3f} m from robot {j}'s {points[j].tolist()}; bodies need "
+                    f"{2 * ROBOT_RADIUS} m"
                 )
 
 

@@ -146,7 +146,7 @@ def check_free_point(
     if not inside:
         raise error(
             f"{what} {point.tolist()} lies outside the arena {list(maze.arena)} of maze "
-            f"{maze.name!r}"
+            f"{maze.name!r}: its clearance is {distance:.3f} m"
         )
     if distance < clearance:
         where = "inside a wall" if distance < 0 else "too close to a wall"

@@ -205,8 +205,8 @@ def test_a_start_outside_the_arena_names_the_scenario_entry(instance, tmp_path):
     assert not result.success
     message = result.failure_data_for_node("guided_plans").error.cause.message
     assert f"guided_plans.config.scenarios = {str(scenario)!r} is not accepted" in message
-    assert "robot 1's start (-16.00, -11.00) lies outside the arena" in message
-    assert "(-1.000 m beyond its edge)" in message
+    assert "robot 1's start [-16.0, -11.0] lies outside the arena" in message
+    assert "its clearance is -1.000 m" in message
     assert mlflow_runs() == []
 
 

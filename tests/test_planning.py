@@ -206,7 +206,9 @@ def test_scenario_validation_names_the_robot_and_the_point():
     assert paper.n_robots == 4 and paper.starts()[0].tolist() == [-9.5, -11.0]
     # Robot 0 starts inside the core [-3.5, 3.5]^2, 1 m from its face.
     bad = Scenario("bad", start=(-5.5, 0.0), goal=(5.5, 0.0), offsets=((3.0, 0.0), (-1.0, 0.0)))
-    with pytest.raises(ScenarioError, match=r"robot 0's start \(-2.50, 0.00\) is -1.000 m"):
+    with pytest.raises(
+        ScenarioError, match=r"robot 0's start \[-2.5, 0.0\] is inside a wall .* is -1.000 m"
+    ):
         bad.validate(maze)
     with pytest.raises(ScenarioError, match="unknown scenario 'nope'; shipped scenarios"):
         load_scenario("nope")

@@ -57,16 +57,17 @@ def test_a_bad_problem_is_refused_with_the_robot_and_the_point():
         "close", robots=(((-11.0, -11.0), (11.0, 11.0)), ((-11.3, -11.0), (9.0, 11.0)))
     )
     with pytest.raises(
-        ScenarioError, match=r"robot 0's start \(-11.00, -11.00\) is 0.300 m from robot 1's"
+        ScenarioError,
+        match=r"robot 0's start \[-11.0, -11.0\] is 0.300 m from robot 1's \[-11.3, -11.0\]",
     ):
         close.validate(maze)
     walled = Scenario("walled", robots=(((-11.0, -11.0), (0.0, 0.0)), ((-9.0, -11.0), (9.0, 11.0))))
     with pytest.raises(
-        ScenarioError, match=r"robot 0's goal \(0.00, 0.00\) is -3.500 m from a wall"
+        ScenarioError, match=r"robot 0's goal \[0.0, 0.0\] is inside a wall .* is -3.500 m"
     ):
         walled.validate(maze)
     outside = Scenario("out", robots=(((-16.0, -11.0), (11.0, 11.0)), ((-9.0, -11.0), (9.0, 11.0))))
-    with pytest.raises(ScenarioError, match=r"robot 0's start \(-16.00, -11.00\) lies outside"):
+    with pytest.raises(ScenarioError, match=r"robot 0's start \[-16.0, -11.0\] lies outside"):
         outside.validate(maze)
     with pytest.raises(ScenarioError, match="robots or a formation .* not both"):
         Scenario("both", start=(0.0, 0.0), goal=(1.0, 1.0), offsets=((0.0, 0.0),), robots=())

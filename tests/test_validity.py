@@ -84,11 +84,11 @@ def test_starts_and_goals_a_body_cannot_stand_on_are_refused_by_name():
         check_free_point(maze, [0.5, 0.5], what="goal")
     with pytest.raises(MazeError, match=r"start \[1.1, 0.5\] is too close .* 0.100 m"):
         check_free_point(maze, [1.1, 0.5], what="start")
-    with pytest.raises(MazeError, match=r"start \[7.0, 0.0\] lies outside the arena"):
+    with pytest.raises(MazeError, match=r"start \[7.0, 0.0\] lies outside the arena .* -2.000 m"):
         check_free_point(maze, [7.0, 0.0], what="start")
     check_free_point(maze, [3.0, 3.0], what="start")
     scenario = Scenario("off", (7.0, 0.0), (0.0, 3.0), ((0.0, 0.0), (0.0, 1.0)))
-    with pytest.raises(ScenarioError, match=r"robot 0's start \(7.00, 0.00\) lies outside"):
+    with pytest.raises(ScenarioError, match=r"robot 0's start \[7.0, 0.0\] lies outside"):
         scenario.validate(maze)
 
 
