@@ -22,6 +22,7 @@ ops:
       batch: 256
       corner_share: 0.25
       stochastic: true
+      wall_safe_only: false
       max_failure_share: 0.5
       seed: 0
   diffusion_checkpoint:

@@ -25,7 +25,8 @@ from mrdiff.envs.maze_nav import MazeNavVecEnv
 from mrdiff.maze import Maze, load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.rl.ppo import LogFn
-from mrdiff.sim.car import SimConfig, car_geometry
+from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
+from mrdiff.validity import segment_clearance
 
 __all__ = [
     "TrajectoryConfig",
@@ -73,6 +74,10 @@ class TrajectoryConfig:
     policy is not good enough to make the dataset."""
     stochastic: bool = True
     """Sample actions from the policy (diverse data) rather than take its mean."""
+    wall_safe_only: bool = False
+    """Keep only episodes whose body clears every wall along every step, swept
+    (`mrdiff.validity`); False: every drivable one (8 % of which bring the body within its
+    radius of a wall, docs/decisions.md "Wall-safe single-robot plans")."""
     seed: int = 0
 
     @property
@@ -130,7 +135,8 @@ def collect_trajectories(
     """Roll the stored policy out until n_trajectories episodes reached their goal.
 
     Returns the long-format table and stats: attempted, reached, kept, failure_share,
-    too_fast (reached, but could not span the horizon at a drivable speed), and per kept
+    too_fast (reached, but could not span the horizon at a drivable speed), not_wall_safe
+    (drivable, but left out by wall_safe_only), and per kept
     trajectory route_lengths (geodesic, m), path_lengths (m), mean_speeds (m/s) and
     rollout_arrivals (the step the policy arrived at before time-scaling).
     """
@@ -141,7 +147,7 @@ def collect_trajectories(
     torch.manual_seed(config.seed)
     period = SimConfig().control_period
     kept_states, kept_pairs, routes, arrivals = [], [], [], []
-    attempted = reached_total = 0
+    attempted = reached_total = unsafe_total = 0
     while sum(len(s) for s in kept_states) < config.n_trajectories:
         starts, goals = _sample_pairs(vec, config, rng, config.batch)
         states, arrival = _rollout(vec, agent, starts, goals, config, rng)
@@ -158,6 +164,11 @@ def collect_trajectories(
         ).reshape(len(reached), config.horizon, 5)
         steps = np.linalg.norm(np.diff(spanned[..., :2], axis=1), axis=-1)
         drivable = steps.max(axis=1, initial=0.0) <= config.max_step
+        if config.wall_safe_only:
+            ends = spanned[:, :-1, :2], spanned[:, 1:, :2]
+            safe = segment_clearance(vec.maze, *ends).min(axis=1, initial=np.inf) >= ROBOT_RADIUS
+            unsafe_total += int((drivable & ~safe).sum())
+            drivable &= safe
         ok = reached[drivable]
         kept_states.append(spanned[drivable])
         kept_pairs.append(np.concatenate([starts, goals], axis=1)[ok])
@@ -180,7 +191,8 @@ def collect_trajectories(
     stats = {
         "attempted": attempted,
         "reached": reached_total,
-        "too_fast": reached_total - kept,
+        "too_fast": reached_total - kept - unsafe_total,
+        "not_wall_safe": unsafe_total,
         "kept": len(states),
         "failure_share": 1.0 - kept / attempted,
         "route_lengths": np.concatenate(routes)[:n],

@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -15,6 +17,8 @@ from mrdiff.data import (
 from mrdiff.maze import load_maze
 from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
+from mrdiff.sim.car import ROBOT_RADIUS
+from mrdiff.validity import segment_clearance
 
 H = 6
 MAX_STEP = TrajectoryConfig().max_step  # 3 m/s x 0.14 s
@@ -108,6 +112,19 @@ def test_collected_rollouts_span_the_horizon(policy, paper):
     assert (stats["rollout_arrivals"] <= 175).all() and (stats["rollout_arrivals"] > 0).all()
     np.testing.assert_allclose(stats["mean_speeds"], stats["path_lengths"] / (175 * 0.14))
     assert len(stats["route_lengths"]) == 24
+
+
+def test_wall_safe_only_keeps_the_rollouts_whose_body_clears_every_wall(policy, paper):
+    config = TrajectoryConfig(n_trajectories=24, batch=32, corner_share=0.5, seed=1)
+    _, everything = collect_trajectories(policy, config)
+    safe_config = dataclasses.replace(config, wall_safe_only=True)
+    table, stats = collect_trajectories(policy, safe_config)
+    xy = table.sort_values(["traj_id", "t"])[["x", "y"]].to_numpy().reshape(24, 176, 2)
+    clearance = segment_clearance(paper, xy[:, :-1], xy[:, 1:]).min(axis=1)
+    assert (clearance >= ROBOT_RADIUS).all()
+    assert everything["not_wall_safe"] == 0 and stats["not_wall_safe"] >= 0
+    usable = stats["reached"] - stats["too_fast"] - stats["not_wall_safe"]
+    assert stats["failure_share"] == pytest.approx(1 - usable / stats["attempted"])
 
 
 def test_a_useless_policy_fails_clearly(policy):

@@ -110,6 +110,7 @@ class TrajectoriesConfig(EdgeConfig):
     batch: int = library_field(TrajectoryConfig, "batch", ge=1)
     corner_share: float = library_field(TrajectoryConfig, "corner_share", ge=0, le=1)
     stochastic: bool = library_field(TrajectoryConfig, "stochastic")
+    wall_safe_only: bool = library_field(TrajectoryConfig, "wall_safe_only")
     max_failure_share: float = library_field(TrajectoryConfig, "max_failure_share", ge=0, le=1)
     seed: int = library_field(
         TrajectoryConfig,
@@ -125,6 +126,7 @@ class TrajectoriesConfig(EdgeConfig):
             batch=self.batch,
             corner_share=self.corner_share,
             stochastic=self.stochastic,
+            wall_safe_only=self.wall_safe_only,
             max_failure_share=self.max_failure_share,
             seed=self.seed,
         )
