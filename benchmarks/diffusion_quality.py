@@ -25,7 +25,8 @@ import torch
 
 from mrdiff.diffusion.model import from_checkpoint, trajectory_array
 from mrdiff.maze import load_maze
-from pipeline.assets.diffusion import DiffusionStageConfig, held_out_quality
+from mrdiff.safe_sampling import held_out_quality
+from pipeline.assets.diffusion import DiffusionStageConfig
 from pipeline.storage import load_latest
 
 LEVELS = (0, 10, 30, 60, 100, 150, 200, 255)

@@ -25,7 +25,7 @@ import torch
 
 from mrdiff.diffusion.model import TrajectoryDiffusion, from_checkpoint
 from mrdiff.maze import load_maze
-from pipeline.assets.diffusion import held_out_quality
+from mrdiff.safe_sampling import held_out_quality
 from pipeline.storage import load_latest
 
 

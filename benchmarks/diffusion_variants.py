@@ -28,7 +28,8 @@ import yaml
 
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
 from mrdiff.maze import load_maze
-from pipeline.assets.diffusion import DiffusionStageConfig, held_out_quality
+from mrdiff.safe_sampling import held_out_quality
+from pipeline.assets.diffusion import DiffusionStageConfig
 from pipeline.storage import load_latest
 
 

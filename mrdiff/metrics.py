@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from mrdiff.maze import Maze
-from mrdiff.sim.car import ROBOT_RADIUS
+from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
 
 __all__ = [
     "plan_quality",
+    "max_plan_step",
     "step_ratios",
     "interference",
     "nearest_neighbour_distance",
@@ -27,6 +28,11 @@ RHO_OBS = ROBOT_RADIUS
 """The paper's obstacle interference threshold rho_obs = 0.254 m (one robot radius)."""
 RHO_AGENT = 2 * ROBOT_RADIUS
 """The paper's agent interference threshold rho_agent = 0.508 m (two radii: bumpers touch)."""
+
+
+def max_plan_step(factor: float = 1.5) -> float:
+    """factor x the car's top speed x the control period: the largest believable step (m)."""
+    return factor * car_geometry().top_speed * SimConfig().control_period
 
 
 def nearest_neighbour_distance(positions: np.ndarray) -> np.ndarray:

@@ -20,9 +20,10 @@ import torch
 
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
+from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze
-from mrdiff.metrics import plan_quality
+from mrdiff.metrics import max_plan_step, plan_quality
 from mrdiff.validity import (
     body_route_length,
     check_free_point,
@@ -30,7 +31,13 @@ from mrdiff.validity import (
     validity_summary,
 )
 
-__all__ = ["WallSafetyConfig", "sample_wall_safe", "held_out_validity"]
+__all__ = [
+    "WallSafetyConfig",
+    "sample_wall_safe",
+    "held_out_trips",
+    "held_out_quality",
+    "held_out_validity",
+]
 
 
 @dataclass(frozen=True)
@@ -236,6 +243,21 @@ def sample_wall_safe(
     validity["attempt"] = attempt
     validity["seconds"] = time.perf_counter() - begin
     return plans, validity
+
+
+def held_out_trips(maze: Maze, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """n start/goal pairs of the maze-navigation task (its clearance and route bounds), not
+    training pairs: the plan-quality check's trips."""
+    return MazeNavConfig().sample_pairs(maze, n, np.random.default_rng(seed))
+
+
+def held_out_quality(model, maze: Maze, n: int, seed: int) -> tuple[dict, tuple]:
+    """`plan_quality` of the plain DDPM sampler's plans for `held_out_trips`: the model's own
+    figures, and (plans, starts, goals)."""
+    starts, goals = held_out_trips(maze, n, seed)
+    plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
+    quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step())
+    return quality, (plans, starts, goals)
 
 
 def held_out_validity(

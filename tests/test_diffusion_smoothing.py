@@ -10,8 +10,7 @@ import torch
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
-from mrdiff.metrics import plan_quality
-from pipeline.assets.diffusion import max_plan_step
+from mrdiff.metrics import max_plan_step, plan_quality
 
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "diffusion_smoothing.py"
 spec = importlib.util.spec_from_file_location("diffusion_smoothing", SCRIPT)

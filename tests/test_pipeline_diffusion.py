@@ -6,13 +6,13 @@ import torch
 from tiny_profile import TINY_OPS
 
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.metrics import max_plan_step
 from mrdiff.safe_sampling import WallSafetyConfig
 from pipeline.assets.diffusion import (
     DiffusionCheckConfig,
     WallSafetyFields,
     diffusion_checkpoint,
     diffusion_plan_quality,
-    max_plan_step,
     plan_quality_passed,
 )
 from pipeline.assets.single_agent import single_agent_policy, trajectories

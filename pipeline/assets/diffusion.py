@@ -3,19 +3,19 @@
 from typing import Annotated, ClassVar, Literal
 
 import dagster as dg
-import numpy as np
-import torch
 from annotated_types import Ge
 from pydantic import Field
 
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
 from mrdiff.diffusion.unet import check_horizon
-from mrdiff.envs.maze_nav import MazeNavConfig
-from mrdiff.maze import Maze
-from mrdiff.metrics import plan_quality
+from mrdiff.metrics import max_plan_step
 from mrdiff.plots import plot_curve, plot_plans
-from mrdiff.safe_sampling import WallSafetyConfig, held_out_validity
-from mrdiff.sim.car import SimConfig, car_geometry
+from mrdiff.safe_sampling import (
+    WallSafetyConfig,
+    held_out_quality,
+    held_out_trips,
+    held_out_validity,
+)
 from mrdiff.sim.limits import car_dynamics
 from pipeline.assets.single_agent import trajectories
 from pipeline.defaults import library_field
@@ -23,11 +23,6 @@ from pipeline.edge import EdgeConfig, field_error, maze_file_digest, upstream_me
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
-
-
-def max_plan_step(factor: float = 1.5) -> float:
-    """factor x the car's top speed x the control period: the largest believable step (m)."""
-    return factor * car_geometry().top_speed * SimConfig().control_period
 
 
 class DiffusionStageConfig(EdgeConfig):
@@ -93,16 +88,6 @@ class DiffusionStageConfig(EdgeConfig):
             ema_decay=self.ema_decay,
             seed=self.seed,
         )
-
-
-def held_out_quality(model, maze: Maze, n: int, seed: int) -> tuple[dict, tuple]:
-    """Plan quality of DDPM samples for n fresh start/goal pairs (not training pairs)."""
-    rng = np.random.default_rng(seed)
-    # The maze-navigation task's pairs (clearance, route bounds) in the evaluation maze.
-    starts, goals = MazeNavConfig().sample_pairs(maze, n, rng)
-    plans = model.sample(torch.as_tensor(starts), torch.as_tensor(goals), seed=seed).numpy()
-    quality = plan_quality(plans[..., :2], starts, goals, maze, max_step=max_plan_step())
-    return quality, (plans, starts, goals)
 
 
 @dg.asset(
@@ -269,9 +254,7 @@ def diffusion_plan_quality(
     maze = config.checked_maze("maze")
     levers = config.library(config.wall_safety.to_library)
     model = from_checkpoint(diffusion_checkpoint)
-    starts, goals = MazeNavConfig().sample_pairs(
-        maze, config.pairs, np.random.default_rng(config.seed)
-    )
+    starts, goals = held_out_trips(maze, config.pairs, config.seed)
     quality, _ = held_out_validity(
         model,
         maze,
