@@ -26,7 +26,7 @@ from mrdiff.maze import Maze, load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.rl.ppo import LogFn
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
-from mrdiff.validity import segment_clearance
+from mrdiff.validity import swept_clearance
 
 __all__ = [
     "TrajectoryConfig",
@@ -165,8 +165,7 @@ def collect_trajectories(
         steps = np.linalg.norm(np.diff(spanned[..., :2], axis=1), axis=-1)
         drivable = steps.max(axis=1, initial=0.0) <= config.max_step
         if config.wall_safe_only:
-            ends = spanned[:, :-1, :2], spanned[:, 1:, :2]
-            safe = segment_clearance(vec.maze, *ends).min(axis=1, initial=np.inf) >= ROBOT_RADIUS
+            safe = swept_clearance(vec.maze, spanned[..., :2]) >= ROBOT_RADIUS
             unsafe_total += int((drivable & ~safe).sum())
             drivable &= safe
         ok = reached[drivable]

@@ -209,8 +209,8 @@ def scenario_from_dict(raw: dict, *, source: str = "<dict>") -> Scenario:
     keys = {"name", "maze", "start", "goal", "offsets", "robots"}
     formation = {"start", "goal", "offsets"}
     ok = isinstance(raw, dict) and not set(raw) - keys
-    ok = ok and (set(raw) & formation == formation) != ("robots" in raw)
-    if not ok or ("robots" in raw and set(raw) & formation):
+    given = set(raw) & formation if ok else set()
+    if not ok or (given if "robots" in raw else given != formation):
         raise ScenarioError(
             f"{source}: a scenario is a mapping with robots (a list of {{start, goal}}) or with "
             f"start, goal, offsets (a formation), and name, maze; got {raw!r}"

@@ -218,16 +218,16 @@ def sample_wall_safe(
     for number in range(config.attempts):
         # Attempt k's noise has its own seed, derived from (seed, k).
         draw = int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
-        s = torch.as_tensor(np.tile(starts[pending], (k, 1)), dtype=torch.float32)
-        g = torch.as_tensor(np.tile(goals[pending], (k, 1)), dtype=torch.float32)
-        fresh = model.sample(s, g, seed=draw, guide=guide, steps=steps).numpy()
+        s, g = np.tile(starts[pending], (k, 1)), np.tile(goals[pending], (k, 1))
+        fresh = model.sample(
+            torch.as_tensor(s, dtype=torch.float32),
+            torch.as_tensor(g, dtype=torch.float32),
+            seed=draw,
+            guide=guide,
+            steps=steps,
+        ).numpy()
         checked = plan_validity(
-            fresh[..., :2],
-            np.tile(starts[pending], (k, 1)),
-            np.tile(goals[pending], (k, 1)),
-            maze,
-            route=np.tile(route[pending], k),
-            **bounds,
+            fresh[..., :2], s, g, maze, route=np.tile(route[pending], k), **bounds
         )
         keep = _best(checked, len(pending), k)
         # A later sample replaces an earlier one only when it is better (none is valid yet).

@@ -27,6 +27,7 @@ from mrdiff.stats import wilson_interval
 
 __all__ = [
     "segment_clearance",
+    "swept_clearance",
     "body_route_length",
     "check_free_point",
     "PairSetConfig",
@@ -89,6 +90,12 @@ def segment_clearance(maze: Maze, a: np.ndarray, b: np.ndarray) -> np.ndarray:
             walls = _box_min_along(a[block], b[block] - a[block], lo, hi).min(axis=-1)
             out[block] = np.minimum(out[block], walls)
     return out.reshape(shape)
+
+
+def swept_clearance(maze: Maze, positions: np.ndarray) -> np.ndarray:
+    """Least `segment_clearance` [B] over the steps of plans [B, H, 2]: the body is clear of
+    every wall along the whole plan when it is at least the radius."""
+    return segment_clearance(maze, positions[:, :-1], positions[:, 1:]).min(axis=1)
 
 
 def _route_nodes(maze: Maze, radius: float) -> np.ndarray:
@@ -224,7 +231,7 @@ def plan_validity(
         raise ValueError(f"positions must be [B, H >= 2, 2], got {positions.shape}")
     if not np.isfinite(positions).all():
         raise ValueError("positions hold NaN or inf: a plan's validity is undefined")
-    clearance = segment_clearance(maze, positions[:, :-1], positions[:, 1:]).min(axis=1)
+    clearance = swept_clearance(maze, positions)
     steps = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
     if route is None:
         route = body_route_length(maze, starts, goals, radius=radius)

@@ -18,7 +18,7 @@ from mrdiff.maze import load_maze
 from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.validity import segment_clearance
+from mrdiff.validity import swept_clearance
 
 H = 6
 MAX_STEP = TrajectoryConfig().max_step  # 3 m/s x 0.14 s
@@ -120,7 +120,7 @@ def test_wall_safe_only_keeps_the_rollouts_whose_body_clears_every_wall(policy, 
     safe_config = dataclasses.replace(config, wall_safe_only=True)
     table, stats = collect_trajectories(policy, safe_config)
     xy = table.sort_values(["traj_id", "t"])[["x", "y"]].to_numpy().reshape(24, 176, 2)
-    clearance = segment_clearance(paper, xy[:, :-1], xy[:, 1:]).min(axis=1)
+    clearance = swept_clearance(paper, xy)
     assert (clearance >= ROBOT_RADIUS).all()
     assert everything["not_wall_safe"] == 0 and stats["not_wall_safe"] >= 0
     usable = stats["reached"] - stats["too_fast"] - stats["not_wall_safe"]
