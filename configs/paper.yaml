@@ -74,7 +74,7 @@ ops:
       update_epochs: 4
       learning_rate: 0.001
       hidden: 128
-      clip_separately: true       # false: the critic's 100x larger gradient shrinks the actor's
+      clip_separately: true       # false: one clip, where the critic's gradient dwarfs the actor's
       norm_adv_per_group: false
       target_distance_min: 2.0
       target_distance_max: 35.0
@@ -92,8 +92,8 @@ ops:
       eval_team_sizes: [8, 16]
       warmup_share: 0.75          # 0: every size from the start, and the team stands still
       warmup_team_sizes: [4]
-  mappo_critic_formation_error:   # asset check: the team ends 0.1-0.4 m off formation, 0.7-1.1 m
-    config:                       # from its goal; one that stands still 0.8-1.6 m and 16-18 m
+  mappo_critic_formation_error:   # asset check: a team that stands still in formation fails on
+    config:                       # its goal distance (docs/decisions.md, "MAPPO's team")
       max_formation_error: 1.0
       max_goal_distance: 3.0
   guided_plans:

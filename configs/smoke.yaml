@@ -28,8 +28,8 @@ ops:
       total_steps: 196608
       num_envs: 32
       eval_episodes: 16
-  mappo_critic_formation_error:   # asset check: ~20 s of MAPPO is far from formation, 3.6 m
-    config:                         # on one machine and 13.5 m on another of the same kind
+  mappo_critic_formation_error:   # asset check: the smoke profile's short MAPPO training is
+    config:                         # far from formation, by an amount that varies by machine
       max_formation_error: 100.0
       max_goal_distance: 100.0
   guided_plans:

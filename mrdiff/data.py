@@ -76,8 +76,8 @@ class TrajectoryConfig:
     """Sample actions from the policy (diverse data) rather than take its mean."""
     wall_safe_only: bool = False
     """Keep only episodes whose body clears every wall along every step, swept
-    (`mrdiff.validity`); False: every drivable one (8 % of which bring the body within its
-    radius of a wall, docs/decisions.md "Wall-safe single-robot plans")."""
+    (`mrdiff.validity`); False: every drivable one, some of which bring the body within its
+    radius of a wall (docs/decisions.md, "Wall-safe single-robot plans")."""
     seed: int = 0
 
     @property

@@ -15,11 +15,8 @@ def flush_subnormals() -> None:
 
     The set critic's radial basis exp(-(d - c)^2 / w^2) of robots several metres apart, and
     its gradient, fall into float32's subnormal range (below 1.2e-38), where x86 arithmetic
-    is many times slower. Flushed to zero, the critic's features with their gradient take
-    1.2-1.3x less time and MAPPO-guided plans sample 1.14x faster, with the same plans to the
-    bit (docs/decisions.md). The setting is left on: switching it off again
-    (`torch.set_flush_denormal(False)`) made later diffusion training 1.1-1.35x slower than
-    in a process that never touched it.
+    is slow; flushed, the plans are the same to the bit. It stays on: switching it off again
+    slows the process's later work (docs/decisions.md, "Close to the hardware").
     """
     torch.set_flush_denormal(True)
 

@@ -3,10 +3,10 @@ shortest route, with no learned model in the loop.
 
 Each robot follows `Maze.geodesic(goal).route(start)`, smoothed by a moving average over
 `smooth` grid cells, under one of two timings:
-  "rest"  driven at `step` metres a control step and held at the goal once there (how the
-          first data set stored trajectories: arrive, then rest);
+  "rest"  driven at `step` metres a control step and held at the goal once there (arrive,
+          then rest);
   "span"  resampled evenly in arc length to the horizon, so that every robot arrives at
-          t = H-1 (the data contract since trajectories span the horizon).
+          t = H-1 (the data contract: trajectories span the horizon).
 It is the quick design check for a maze and scenario, and the ceiling a learned baseline
 can be compared against (`benchmarks/interference_oracle.py`).
 """

@@ -131,8 +131,8 @@ class Scenario:
             )
 
     def definition(self) -> dict:
-        """The scenario as a plain dict of the fields its form uses (a formation's is the
-        same dict as before per-robot problems existed, so cache keys stay)."""
+        """The scenario as a plain dict of the fields its form uses (a formation's has no
+        `robots`, so its cache key does not depend on the per-robot form)."""
         unused = ("robots",) if self.is_formation else ("start", "goal", "offsets")
         return {k: v for k, v in dataclasses.asdict(self).items() if k not in unused}
 
@@ -299,25 +299,26 @@ class PlanningConfig:
     )
     """Methods planned success_repeats times: the best method, collision_cost_profiled, its
     MAPPO-guided counterpart, and collision_cost (which shares its samples); the others plan
-    `repeats` joint plans (the MAPPO-guided samplers cost 3-4x the baseline's at 16 robots,
-    docs/decisions.md)."""
+    `repeats` joint plans (the MAPPO-guided samplers are the costly ones at 16 robots,
+    docs/decisions.md, "Collision-free joint plans")."""
     guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
     """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
     terms' weights are `clearance_scale` and `separation_scale` below, applied to the
     methods that use them)."""
     clearance_scale: float = 0.001
-    """Weight of the clearance term in the methods that have one; in the clean space a
-    weight of 0.3 already makes plans zig-zag (docs/decisions.md)."""
+    """Weight of the clearance term in the methods that have one; in the clean space large
+    weights make plans zig-zag (docs/decisions.md, "The guided drop")."""
     separation_scale: float = 0.001
-    """Weight of the separation cost in the methods that have one (chosen on `convoy16`:
-    0.003 pushes robots into walls, docs/decisions.md)."""
+    """Weight of the separation cost in the methods that have one (chosen on `convoy16`;
+    more pushes robots into walls, docs/decisions.md, "Collision-free joint plans")."""
     separation_clearance_scale: float = 0.003
     """Weight of the wall term in the methods with the separation cost: pushed apart, robots
-    reach walls the value guide leaves alone, and at clearance_scale's weight 2 % of them
-    entered one on `convoy16` (docs/decisions.md)."""
+    reach walls the value guide leaves alone, so it is above clearance_scale (chosen on
+    `convoy16`, docs/decisions.md, "Collision-free joint plans")."""
     place_scale: float = 0.003
     """Weight of the term that keeps robots off the others' starts and goals, in the methods
-    that have one (chosen on `block16` and `convoy16`, docs/decisions.md)."""
+    that have one (chosen on `block16` and `convoy16`, docs/decisions.md, "Collision-free
+    joint plans")."""
     attempts: int = 3
     """Samples a joint plan of `retried_methods` may take: a plan that is not collision-free
     (`mrdiff.coordination.collisions.joint_conflicts`) is sampled again from fresh noise,
@@ -326,8 +327,8 @@ class PlanningConfig:
     1: a single sample."""
     retried_methods: tuple[Method, ...] = ("collision_cost_profiled",)
     """Methods whose joint plans are sampled again while not collision-free: the best method
-    (the others' rates are their first sample's; at 16 robots a MAPPO-guided sample costs
-    ~7 s, and the validation ranks by both, docs/decisions.md)."""
+    (the others' rates are their first sample's; a MAPPO-guided sample at 16 robots is
+    costly, and the validation ranks by both, docs/decisions.md, "Collision-free joint plans")."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
     """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
     sampling_steps: int | None = None

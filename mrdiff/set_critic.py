@@ -45,7 +45,7 @@ _MIN_DISTANCE_SQ = 1e-6
 """Added under the square root: the distance stays differentiable where two robots meet."""
 _EXP_FLOOR = -87.33
 """The basis's exponent is clamped here: exp of less (a result below float32's smallest
-normal, pairs over 6.5 m apart) takes x86's slow path, 11-18x slower, for a basis of ~0."""
+normal, pairs over 6.5 m apart) takes x86's slow path, for a basis of ~0."""
 
 
 class SetValueNet(nn.Module):
@@ -95,9 +95,9 @@ class SetValueNet(nn.Module):
         """[..., M, PAIR_FEATURES]: radial-basis features summed over the other robots.
 
         With a gradient to take in positions or velocities (the guide), the written gradient
-        of `_Neighbourhood`; without (MAPPO's training, evaluation), plain autograd ops, whose
-        rounding MAPPO's weights were trained with: the written forward rounds otherwise and
-        sent MAPPO's training elsewhere (docs/decisions.md)."""
+        of `_Neighbourhood`; without (MAPPO's training, evaluation), plain autograd ops:
+        MAPPO's training depends on their rounding, which the written forward does not keep
+        (docs/decisions.md, "Close to the hardware")."""
         m = present.shape[-1]
         others = present[..., None, :] * (1 - torch.eye(m, dtype=present.dtype))  # j != i, present
         if torch.is_grad_enabled() and (position.requires_grad or velocity.requires_grad):

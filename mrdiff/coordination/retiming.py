@@ -43,8 +43,7 @@ class RetimingConfig:
     """"delay": a start delay then constant speed; "profile": any speed profile (DP)."""
     separation: float = 0.7
     """Distance every pair keeps, at the states and along the steps (m): rho_agent (0.508)
-    plus room for the cars' tracking error; at 0.508 the re-timed plans of `convoy16` left
-    0.44 % car-car contact when driven, at 0.7 0.16 % (docs/decisions.md)."""
+    plus room for the cars' tracking error (docs/decisions.md, "Collision-free joint plans")."""
     margin: float = 0.05
     """Extra distance the search keeps from the earlier robots' states and steps (m), so
     that the exact step-wise check, with both robots moving, passes."""

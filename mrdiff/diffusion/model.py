@@ -81,15 +81,15 @@ class DiffusionConfig:
     """What the network predicts: the noise ("epsilon", the paper's L_traj-gen), the clean
     trajectory ("sample", as Diffuser's maze2d models do) or v = sqrt(abar) eps -
     sqrt(1 - abar) tau_0 ("v", Salimans and Ho 2022: like "sample" when noisy, like
-    "epsilon" when nearly clean: smoother plans, more wall contact); docs/decisions.md."""
+    "epsilon" when nearly clean: smoother plans, more wall contact); docs/decisions.md,
+    "Diffusion"."""
     columns: tuple[str, ...] | None = None
     """Trajectory-table columns the model generates; x and y must come first. None: x, y
     when knots > 0 (a spline of positions), else x, y, vx, vy."""
     knots: int = 32
     """0: the network generates all H states. K > 0: it generates K control points of a
     clamped cubic B-spline evaluated at the H states (positions only: columns must be
-    x, y; K must divide by 2^(levels - 1)); docs/decisions.md, "The paper's experiment as
-    the paper ran it"."""
+    x, y; K must divide by 2^(levels - 1)); docs/decisions.md, "Diffusion"."""
     end_weight: float = 10.0
     """Loss weight of the generated rows next to the inpainted start and goal, where a
     network's error shows as a jump (1: every row alike)."""
@@ -99,8 +99,8 @@ class DiffusionConfig:
     line_residual: bool = False
     """With knots and "sample": the network predicts the clean plan's offset from the
     constant-speed straight line from start to goal instead of the plan itself. Short plans
-    then keep an even speed (no jumps), but plans cut more corners (+2-3 points of wall
-    contact), so it is off; docs/decisions.md, "The paper's experiment as the paper ran it"."""
+    then keep an even speed (no jumps), but plans cut more corners, so it is off;
+    docs/decisions.md, "Diffusion"."""
     smoothing: float = 300.0
     """Tau of an acceleration prior on every clean plan the network predicts. Each
     reverse step replaces the prediction p by argmin_q ||q - p||^2 + tau ||accelerations||^2
@@ -108,17 +108,15 @@ class DiffusionConfig:
     so a timing error the network makes is spread over the plan instead of showing as a jump
     beside the goal. The first term runs over the rows the network denoises (32 control points
     with knots, else the 176 states), so a tau is not the same strength in both. Sampling
-    only: the training is the same. 0: off. 300 was chosen with knots = 32 on held-out pairs
-    other than the check's (docs/decisions.md, "The paper's experiment as the paper ran it")."""
+    only: the training is the same. 0: off. 300 is chosen with knots = 32 on held-out pairs
+    other than the check's (docs/decisions.md, "Diffusion")."""
     dim: int = 32
-    """Channels of the U-Net's first level (32 over 32 control points trains faster than 16
-    over 176 states; docs/decisions.md, "The paper's experiment as the paper ran it")."""
+    """Channels of the U-Net's first level (docs/decisions.md, "Diffusion")."""
     dim_mults: tuple[int, ...] = (1, 2, 4)
     """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
     kernel: int = 5
     epochs: int = 100
-    """Passes over the data set (the paper's 40; 100 fit the budget over control points,
-    docs/decisions.md, "The paper's experiment as the paper ran it")."""
+    """Passes over the data set (the paper's 40; docs/decisions.md, "Diffusion")."""
     batch_size: int = 32
     learning_rate: float = 1e-3
     ema_decay: float = 0.99
@@ -218,7 +216,7 @@ class TrajectoryDiffusion:
     def sampling_network(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The U-Net traced and frozen by TorchScript, for calls without gradient: the same
         ops, outputs equal to the module's to the bit (tested at 1-40 rows), without Python's
-        per-module dispatch (1.1-1.5x a call, `benchmarks/sampling_call.py`). Rebuilt when
+        per-module dispatch (`benchmarks/sampling_call.py` times it). Rebuilt when
         the module, a weight tensor or its version counter changes (an optimiser step,
         load_state_dict, `.to`); a change made through `.data` bypasses the counter and is
         not seen. A forward replaced on the instance (a stub) is called as it is."""
@@ -232,8 +230,8 @@ class TrajectoryDiffusion:
             training = self.model.training
             with warnings.catch_warnings():
                 # The trace drops forward's shape check: predict_noise checks x first.
-                # TorchScript is deprecated in torch 2.13; torch.compile is not equal
-                # to the bit and compiles each batch size for ~25 s (docs/decisions.md).
+                # TorchScript is deprecated in torch 2.13 (pinned); torch.compile is not
+                # equal to the bit and compiles per batch size (docs/decisions.md, "Sampling").
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)
                 warnings.simplefilter("ignore", DeprecationWarning)
                 traced = torch.jit.trace(self.model.eval(), (x, t, cond), check_trace=False)
@@ -615,8 +613,8 @@ def train_diffusion(
         ema = copy.deepcopy(model.model).requires_grad_(False)
         x0, goals = model.normalise(data), torch.tensor(pairs)
         cond = model.condition(goals[:, :2], goals[:, 2:])
-        # fused: one kernel over every tensor (CPU's default loops over them), a step 1.11x
-        # faster; weights within 4e-7 of the loop's after 92 steps (docs/decisions.md).
+        # fused: one kernel over every tensor, not CPU's default loop over them
+        # (docs/decisions.md, "Close to the hardware").
         optimizer = torch.optim.Adam(model.model.parameters(), lr=config.learning_rate, fused=True)
         generator = torch.Generator().manual_seed(config.seed)
         step, per_epoch, start = 0, [], time.perf_counter()

@@ -48,8 +48,8 @@ class ConvBlock(nn.Sequential):
 
 
 class Upsample(nn.Sequential):
-    """Double the horizon: nearest-neighbour repeat, then a convolution. A strided transposed
-    convolution (Diffuser's) left a period-4 ripple in plans after 40 epochs (docs/decisions.md)."""
+    """Double the horizon: nearest-neighbour repeat, then a convolution, not Diffuser's strided
+    transposed convolution, which ripples the plans (docs/decisions.md, "Diffusion")."""
 
     def __init__(self, channels: int):
         super().__init__(

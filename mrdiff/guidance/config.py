@@ -23,9 +23,9 @@ class GuidanceConfig:
     needs ~1e3-1e4x more, as Sigma_t scales it)."""
     window: float = 0.25
     """Share of the reverse steps that are guided, the last (least noisy) ones, as MPD does:
-    step t is guided when t < window * T (1: every step). In the clean space 0.1, 0.25 and 1
-    give the same plans on `ring` and `convoy` (earlier shifts are denoised away), so 0.25
-    saves three quarters of the guide's cost (docs/decisions.md)."""
+    step t is guided when t < window * T (1: every step). In the clean space shifts before
+    the last quarter are denoised away, so 0.25 guides for a quarter of the cost
+    (docs/decisions.md, "The guided drop")."""
     max_gradient: float | None = None
     """Clip each state's guide term to this norm (normalised units); None: off."""
     space: GuidanceSpace = "clean"
@@ -44,8 +44,8 @@ class GuidanceConfig:
     """States closer than this to a wall (m) are pushed away."""
     clearance_cap: float | None = 2.0
     """The wall term's shortfall is capped at this many margins, so that states deep in a
-    wall or far outside the arena are not pulled (uncapped and unclipped, the pull made the
-    sampler diverge); None: uncapped, for use with `max_gradient`."""
+    wall or far outside the arena are not pulled (uncapped and unclipped, the pull can make
+    the sampler diverge); None: uncapped, for use with `max_gradient`."""
     separation_scale: float = 0.0
     """Weight of the analytic separation cost between robots (`mrdiff.guidance.
     separation`; 0: none). No critic: the ablation of the learned value."""

@@ -56,8 +56,8 @@ def _paper_env() -> FormationConfig:
 
 
 def _paper_ppo() -> PPOConfig:
-    # 2M rows = 500k team steps: ~4 min on this 2-core machine. The critic's gradient norm is
-    # 100x the actor's early on: one shared clip left the actor 1 % of its step.
+    # 2M rows = 500k team steps. Actor and critic are clipped apart: the critic's early
+    # gradient is far larger than the actor's (docs/decisions.md, "MAPPO's team").
     return PPOConfig(
         total_steps=2_000_000, num_steps=64, learning_rate=1e-3, hidden=128, clip_separately=True
     )

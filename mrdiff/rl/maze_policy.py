@@ -23,7 +23,7 @@ __all__ = [
 
 
 def _paper_ppo() -> PPOConfig:
-    # 400k env steps: 100 % held-out success in under 2 min on 2 cores (docs/results.md).
+    # 400k env steps: held-out success with a margin (docs/decisions.md, "Pipeline backbone").
     return PPOConfig(total_steps=400_000)
 
 

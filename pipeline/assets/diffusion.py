@@ -61,8 +61,8 @@ class DiffusionStageConfig(EdgeConfig):
     eval_pairs: int = Field(
         400,
         ge=1,
-        description="Held-out start/goal pairs for the quality check (at 2.5 % of plans "
-        "jumping, 100 pairs show none with probability 8 %).",
+        description="Held-out start/goal pairs for the quality check (enough to show rare "
+        "jumps; docs/decisions.md, 'Diffusion').",
     )
     eval_seed: int = Field(
         20_261_218,

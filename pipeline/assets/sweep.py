@@ -31,7 +31,7 @@ from pipeline.storage import StoreError, load_upstream, read_entry
 from pipeline.tracking import MlflowTracking
 
 GROUP = "sweeps"
-# Every lambda of the sweep in docs/decisions.md; 0 is the baseline the deltas refer to.
+# Every lambda of the sweep in docs/results.md; 0 is the baseline the deltas refer to.
 # The small ones are the clean space's (a shift of the clean plan), the large ones the noisy
 # space's (scaled by Sigma_t, ~1e-4 late in sampling).
 LAMBDAS = dg.StaticPartitionsDefinition(
