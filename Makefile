@@ -79,26 +79,28 @@ ui: install
 	$(PY) -m pipeline.ui --wait 180 & \
 	$(VENV)/bin/dagster dev -w workspace.yaml -h 127.0.0.1 -p 3000
 
+# The main benchmarks (benchmarks/README.md): speed and memory from code, then what reads
+# the store of `make run` (and `make sweep`).
 bench: install
-	$(PY) benchmarks/env_throughput.py
-	$(PY) benchmarks/ppo_reference.py
-	$(PY) benchmarks/diffusion_speed.py
-	$(PY) benchmarks/hardware_limit.py
-	$(PY) benchmarks/training_step.py
-	$(PY) benchmarks/critic_speed.py
-	$(PY) benchmarks/sampling_call.py
-	$(PY) benchmarks/subnormals.py --mappo 200000
-	$(PY) benchmarks/mappo_speed.py
-	$(PY) benchmarks/guidance_sweep.py   # needs diffusion_checkpoint and mappo_critic (make run)
-	$(PY) benchmarks/diffusion_quality.py   # needs diffusion_checkpoint and trajectories
-	$(PY) benchmarks/diffusion_end_trace.py   # needs diffusion_checkpoint and trajectories
-	$(PY) benchmarks/diffusion_smoothing.py   # needs diffusion_checkpoint
-	$(PY) benchmarks/interference_anatomy.py   # needs guided_plans
-	$(PY) benchmarks/guidance_anatomy.py   # needs diffusion_checkpoint and mappo_critic
-	$(PY) benchmarks/planning_scale.py   # needs diffusion_checkpoint and the set mappo_critic
-	$(PY) benchmarks/team_tradeoff.py   # needs lambda_sweep_summary (make sweep)
-	$(PY) benchmarks/execution_speed.py   # route plans; --store: the latest guided_plans
-	$(PY) benchmarks/coordination_scale.py   # needs diffusion_checkpoint and the set mappo_critic
-	$(PY) benchmarks/guide_gradient.py   # needs diffusion_checkpoint and the set mappo_critic
-	$(PY) benchmarks/sampling_steps.py   # needs diffusion_checkpoint and the set mappo_critic
-	$(PY) benchmarks/replan_stored.py   # needs a make run's guided_plans
+	$(PY) -m benchmarks.performance.env_throughput
+	$(PY) -m benchmarks.performance.ppo_reference
+	$(PY) -m benchmarks.performance.diffusion_speed
+	$(PY) -m benchmarks.performance.hardware_limit
+	$(PY) -m benchmarks.performance.training_step
+	$(PY) -m benchmarks.performance.critic_speed
+	$(PY) -m benchmarks.performance.sampling_call
+	$(PY) -m benchmarks.performance.subnormals --mappo 200000
+	$(PY) -m benchmarks.performance.mappo_speed
+	$(PY) -m benchmarks.performance.execution_speed   # route plans; --store: the latest guided_plans
+	$(PY) -m benchmarks.performance.planning_scale   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) -m benchmarks.performance.guide_gradient   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) -m benchmarks.performance.replan_stored   # needs a make run's guided_plans
+	$(PY) -m benchmarks.studies.guidance_sweep   # needs diffusion_checkpoint and mappo_critic (make run)
+	$(PY) -m benchmarks.studies.diffusion_quality   # needs diffusion_checkpoint and trajectories
+	$(PY) -m benchmarks.studies.diffusion_end_trace   # needs diffusion_checkpoint and trajectories
+	$(PY) -m benchmarks.studies.diffusion_smoothing   # needs diffusion_checkpoint
+	$(PY) -m benchmarks.studies.interference_anatomy   # needs guided_plans
+	$(PY) -m benchmarks.studies.guidance_anatomy   # needs diffusion_checkpoint and mappo_critic
+	$(PY) -m benchmarks.studies.team_tradeoff   # needs lambda_sweep_summary (make sweep)
+	$(PY) -m benchmarks.studies.coordination_scale   # needs diffusion_checkpoint and the set mappo_critic
+	$(PY) -m benchmarks.studies.sampling_steps   # needs diffusion_checkpoint and the set mappo_critic

@@ -1,21 +1,15 @@
-"""benchmarks/diffusion_smoothing.py: one stored model under another tau, and the figures
-it aggregates over seeds."""
-
-import importlib.util
-from pathlib import Path
+"""benchmarks.studies.diffusion_smoothing: one stored model under another tau
+(`benchmarks.common.with_smoothing`), and the figures it aggregates over seeds."""
 
 import numpy as np
 import torch
 
+from benchmarks.common import with_smoothing
+from benchmarks.studies import diffusion_smoothing
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.metrics import max_plan_step, plan_quality
-
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "diffusion_smoothing.py"
-spec = importlib.util.spec_from_file_location("diffusion_smoothing", SCRIPT)
-diffusion_smoothing = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(diffusion_smoothing)
 
 
 def _stored() -> dict:
@@ -27,7 +21,7 @@ def _stored() -> dict:
 
 def test_another_tau_keeps_the_weights_and_smooths_with_it():
     stored = _stored()
-    plain, smoothed = (diffusion_smoothing.with_smoothing(stored, tau) for tau in (0.0, 50.0))
+    plain, smoothed = (with_smoothing(stored, tau) for tau in (0.0, 50.0))
     assert plain.smoother is None and smoothed.config.smoothing == 50.0
     for a, b in zip(plain.model.parameters(), smoothed.model.parameters(), strict=True):
         assert torch.equal(a, b)
@@ -42,7 +36,7 @@ def test_another_tau_keeps_the_weights_and_smooths_with_it():
 
 
 def test_figures_are_means_over_seeds_and_the_largest_step_is_the_largest():
-    model = diffusion_smoothing.with_smoothing(_stored(), 10.0)
+    model = with_smoothing(_stored(), 10.0)
     maze = load_maze("paper")
     q = diffusion_smoothing.quality(model, maze, [1, 2], 3)
     rows = []

@@ -1,23 +1,17 @@
-"""benchmarks/planning_scale.py: its teams are valid scenarios of every size, and its line
-fit by hand."""
-
-import importlib.util
-from pathlib import Path
+"""benchmarks.performance.planning_scale: its teams are valid scenarios of every size, and
+its line fit by hand."""
 
 import numpy as np
 import pytest
 
+from benchmarks.common import grid_team
+from benchmarks.performance import planning_scale
 from mrdiff.maze import load_maze
-
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "planning_scale.py"
-spec = importlib.util.spec_from_file_location("planning_scale", SCRIPT)
-planning_scale = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(planning_scale)
 
 
 @pytest.mark.parametrize("n", [2, 4, 8, 16, 32])
 def test_each_team_is_n_robots_1_m_apart_in_free_space(n):
-    team = planning_scale.team(n)
+    team = grid_team(n, planning_scale.SPACING)
     team.validate(load_maze("paper"))  # raises on a start or goal too close to a wall
     places = np.asarray(team.offsets)
     assert team.n_robots == n

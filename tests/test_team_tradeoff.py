@@ -1,15 +1,10 @@
-"""benchmarks/team_tradeoff.py: the relative drop and the best drop within a wall bound, by hand."""
-
-import importlib.util
-from pathlib import Path
+"""benchmarks.studies.team_tradeoff: the relative drop and the best drop within a wall bound,
+by hand."""
 
 import pandas as pd
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "team_tradeoff.py"
-spec = importlib.util.spec_from_file_location("team_tradeoff", SCRIPT)
-team_tradeoff = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(team_tradeoff)
+from benchmarks.studies import team_tradeoff
 
 
 def test_relative_drop_and_the_best_within_the_bound():

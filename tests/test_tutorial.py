@@ -104,9 +104,10 @@ def test_the_oracle_output_is_what_the_oracle_gives(tutorial_dir):
     # The page's point: the robots share the door, and spanning the horizon shows it.
     assert shown["span"][0] > shown["rest"][0] > 0.0
     assert shown["span"][2] < 0.508
-    command = only("bash", "interference_oracle.py")
+    command = only("bash", "interference_oracle")
     assert "--scenarios my_scenario.yaml" in command
-    assert (ROOT / shlex.split(command)[1]).is_file()
+    _, flag, module = shlex.split(command)[:3]
+    assert flag == "-m" and (ROOT / (module.replace(".", "/") + ".py")).is_file()
 
 
 def test_the_python_block_runs_and_its_plans_reach_the_goals(tutorial_dir, capsys):
@@ -153,7 +154,7 @@ def test_the_readme_shows_the_tutorial_s_scenario_and_commands():
     scenarios = [body for lang, _, body in fenced_blocks(readme) if lang == "yaml"]
     assert len(scenarios) == 1
     assert yaml.safe_load(scenarios[0]) == yaml.safe_load(saved_files()["my_scenario.yaml"])
-    assert "benchmarks/interference_oracle.py --scenarios my_scenario.yaml" in readme
+    assert "-m benchmarks.tools.interference_oracle --scenarios my_scenario.yaml" in readme
     assert f"-c {CONFIG}" in readme
 
 
