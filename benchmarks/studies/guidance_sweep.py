@@ -52,7 +52,12 @@ def main() -> None:
             model,
             critic,
             scenario,
-            PlanningConfig(("baseline",), args.repeats, seed=args.seed, torch_threads=args.threads),
+            PlanningConfig(
+                methods=("baseline",),
+                repeats=args.repeats,
+                seed=args.seed,
+                torch_threads=args.threads,
+            ),
         )
     )
     base = summarise(baseline).iloc[0]
@@ -73,9 +78,9 @@ def main() -> None:
         )
         method = "guided_clearance" if clearance else "guided"
         config = PlanningConfig(
-            (method,),
-            args.repeats,
-            guidance,
+            methods=(method,),
+            repeats=args.repeats,
+            guidance=guidance,
             clearance_scale=clearance,
             seed=args.seed,
             torch_threads=args.threads,
