@@ -8,7 +8,7 @@ Each robot follows `Maze.geodesic(goal).route(start)`, smoothed by a moving aver
   "span"  resampled evenly in arc length to the horizon, so that every robot arrives at
           t = H-1 (the data contract since trajectories span the horizon).
 It is the quick design check for a maze and scenario, and the ceiling a learned baseline
-can be compared against (`benchmarks/interference_oracle.py`).
+can be compared against (`python -m benchmarks.tools.interference_oracle`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Single-robot plans that keep the body off the walls: the levers on the sampler.
 
 The levers, each a field of `WallSafetyConfig` and each measured on the validation trips
-(`benchmarks/wall_safety.py`, docs/decisions.md "Wall-safe single-robot plans"):
+(`benchmarks.studies.wall_safety`, docs/decisions.md "Wall-safe single-robot plans"):
 - a wall cost on the last steps, in the clean space, with each state's shift clipped
   (`GuidanceConfig`'s clearance term and `max_gradient`, as MPD guides), its shift
   optionally passed through the model's smoothing prior;

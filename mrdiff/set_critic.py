@@ -8,8 +8,8 @@ pieces that do not care how many rows there are or in which order:
   their distance d_ij (8 Gaussians, centres 0 to 3 m), each also weighted by the unit
   direction to the other robot and by the closing speed: 32 numbers, the same for any
   order of the others. No per-pair network: the pair cost is a few products per pair, so
-  the U-Net, not the critic, sets the planning cost up to 32 robots (benchmarks/
-  planning_scale.py);
+  the U-Net, not the critic, sets the planning cost up to 32 robots
+  (`benchmarks.performance.planning_scale`);
 - one shared per-robot network maps [own 6 features | neighbourhood 32 | log N] to two
   numbers (a_i, b_i);
 - V = mean_i a_i + sum_i b_i: the team reward has terms that are means over robots
@@ -116,7 +116,8 @@ def pair_geometry(position, velocity):
 
 def plain_neighbourhood(position, velocity, others, centres) -> torch.Tensor:
     """[..., M, PAIR_FEATURES] in plain autograd ops: forward-only calls take it, and it is
-    the reference the written gradient is measured against (benchmarks/critic_speed.py)."""
+    the reference the written gradient is measured against
+    (`benchmarks.performance.critic_speed`)."""
     distance, direction, relative = pair_geometry(position, velocity)
     closing = -(relative * direction).sum(-1)
     scaled = (distance[..., None] - centres) / RBF_WIDTH

@@ -218,7 +218,7 @@ class TrajectoryDiffusion:
     def sampling_network(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The U-Net traced and frozen by TorchScript, for calls without gradient: the same
         ops, outputs equal to the module's to the bit (tested at 1-40 rows), without Python's
-        per-module dispatch (1.1-1.5x a call, `benchmarks/sampling_call.py`). Rebuilt when
+        per-module dispatch (1.1-1.5x a call, `benchmarks.performance.sampling_call`). Rebuilt when
         the module, a weight tensor or its version counter changes (an optimiser step,
         load_state_dict, `.to`); a change made through `.data` bypasses the counter and is
         not seen. A forward replaced on the instance (a stub) is called as it is."""

@@ -87,7 +87,8 @@ class MappoConfig:
     """"set" only: nearest other robots in each actor's observation."""
     set_hidden: int = 128
     """"set" only: width of the critic's per-robot network (the actor keeps ppo.hidden); it
-    runs once per robot and state, so it sets the guide's cost (benchmarks/planning_scale.py)."""
+    runs once per robot and state, so it sets the guide's cost
+    (`benchmarks.performance.planning_scale`)."""
     eval_team_sizes: tuple[int, ...] = (8, 16)
     """"set" only: team sizes evaluated besides the 4-robot cross (the scenarios' teams)."""
     warmup_share: float = 0.75

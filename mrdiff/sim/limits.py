@@ -57,7 +57,7 @@ class CarLimits:
     """The car's dynamic limits, in the finite differences of `plan_dynamics`.
 
     The defaults are the figures measured at the default SimConfig (0.14 s control period),
-    rounded down to 2 significant figures; benchmarks/car_limits.py measures them.
+    rounded down to 2 significant figures; `benchmarks.studies.car_limits` measures them.
     """
 
     top_speed: float = 2.9
@@ -214,7 +214,7 @@ class TurnRun:
 
 @dataclass(frozen=True)
 class CarMeasurement:
-    """What `measure_car` saw, for benchmarks/car_limits.py to print."""
+    """What `measure_car` saw, for `benchmarks.studies.car_limits` to print."""
 
     limits: CarLimits
     control_period: float
