@@ -3,13 +3,15 @@ home's store, the validation scenarios, timing, and the workloads several benchm
 
 Torch, dagster and pipeline are imported by the functions that need them, so that a
 benchmark that needs none of them (car_limits, the interference oracle) starts without
-them. The store is the one of $MRDIFF_HOME and $DAGSTER_HOME: `make run` fills it.
+them. The store is the mrdiff home's ($MRDIFF_HOME, its Dagster instance at $DAGSTER_HOME or
+$MRDIFF_HOME/dagster): `make run` fills it.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
 import statistics
 import sys
@@ -120,11 +122,14 @@ def with_attempts(config, attempts: int | None, methods: Sequence[str]):
 
 
 def stored(*assets: str):
-    """The latest stored value of each asset, in order (of one asset: its value)."""
+    """The latest stored value of each asset, in order (of one asset: its value), from the
+    instance at $DAGSTER_HOME, else at $MRDIFF_HOME/dagster as the Makefile sets it."""
     import dagster as dg
 
+    from pipeline.home import dagster_home
     from pipeline.storage import load_latest
 
+    os.environ.setdefault("DAGSTER_HOME", str(dagster_home()))
     with dg.DagsterInstance.get() as instance:
         values = tuple(load_latest(instance, asset) for asset in assets)
     return values[0] if len(values) == 1 else values
