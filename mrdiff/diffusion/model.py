@@ -216,7 +216,7 @@ class TrajectoryDiffusion:
     def sampling_network(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor):
         """The U-Net traced and frozen by TorchScript, for calls without gradient: the same
         ops, outputs equal to the module's to the bit (tested at 1-40 rows), without Python's
-        per-module dispatch (`benchmarks/sampling_call.py` times it). Rebuilt when
+        per-module dispatch (`benchmarks.performance.sampling_call` times it). Rebuilt when
         the module, a weight tensor or its version counter changes (an optimiser step,
         load_state_dict, `.to`); a change made through `.data` bypasses the counter and is
         not seen. A forward replaced on the instance (a stub) is called as it is."""
