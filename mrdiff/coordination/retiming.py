@@ -10,7 +10,12 @@ fixed. Two timings:
 - `profile`: any speed profile along the path, found by dynamic programming over
   (t, arc length) that minimises the summed squared distance to where the plan's own
   timing puts the robot (so a robot nothing blocks keeps the model's timing), with steps
-  of at most `max_step` and arrival at t = H-1.
+  of at most `max_step` and arrival at t = H-1;
+- `accel`: the same search with the car's acceleration bounded too: a step changes by at most
+  `limits`' braking (the lesser of its braking and acceleration from rest) per period, from
+  rest at the start and, with `stop_at_goal`, to rest at the goal; speeds are capped by the
+  top speed and by the lateral limit over the path's turns
+  (`mrdiff.coordination.accel_timing`).
 The priority order is shortest path first (the robot nearest its goal leads); a robot for
 which no timing keeps apart moves to the front and the order restarts, up to `restarts`
 times; if none succeeds, the attempt with the fewest robots left unresolved is returned, and
@@ -19,18 +24,21 @@ those robots keep their planned timing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
+from mrdiff.coordination.accel_timing import accel_timing_index, turn_speed_cap
 from mrdiff.coordination.collisions import step_distances
+from mrdiff.sim.car import SimConfig
+from mrdiff.sim.limits import CarLimits
 
-__all__ = ["RetimingConfig", "RetimingKind", "retime", "path_order"]
+__all__ = ["RetimingConfig", "RetimingKind", "retime", "retime_robots", "path_order"]
 
-RetimingKind = Literal["delay", "profile"]
+RetimingKind = Literal["delay", "profile", "accel"]
 SMOOTHING_PASSES = 16
 GRID_STEPS = 8
 
@@ -40,7 +48,8 @@ class RetimingConfig:
     """How robots are re-timed along their paths."""
 
     kind: RetimingKind = "profile"
-    """"delay": a start delay then constant speed; "profile": any speed profile (DP)."""
+    """"delay": a start delay then constant speed; "profile": any speed profile (DP) with
+    bounded steps; "accel": any speed profile within the car's acceleration limits."""
     separation: float = 0.7
     """Distance every pair keeps, at the states and along the steps (m): rho_agent (0.508)
     plus room for the cars' tracking error (docs/decisions.md, "Collision-free joint plans")."""
@@ -57,15 +66,34 @@ class RetimingConfig:
     largest step spans at least GRID_STEPS points."""
     restarts: int = 12
     """Times a robot that finds no timing is moved to the front and the order restarts."""
+    limits: CarLimits = field(default_factory=CarLimits)
+    """The car's limits that the accel kind keeps to."""
+    control_period: float = SimConfig().control_period
+    """Seconds between two states (the accel kind's acceleration is per period)."""
+    longest_first: bool = False
+    """Time the robots longest path first (least slack first) instead of shortest first."""
+    limit_share: float = 0.9
+    """Share of the car's acceleration and lateral limits the accel kind plans to: a chord
+    across a bend is shorter than the arc it spans, and the car tracks with some error."""
+    stop_at_goal: bool = True
+    """The accel kind arrives at rest (the last step no longer than one speed quantum)."""
 
     def __post_init__(self) -> None:
         if self.kind not in get_args(RetimingKind):
             raise ValueError(
                 f"retiming kind must be one of {get_args(RetimingKind)}, got {self.kind!r}"
             )
-        for name in ("separation", "max_step", "max_speedup", "resolution"):
+        for name in (
+            "separation",
+            "max_step",
+            "max_speedup",
+            "resolution",
+            "control_period",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"retiming {name} must be positive, got {getattr(self, name)}")
+        if not 0 < self.limit_share <= 1:
+            raise ValueError(f"retiming limit_share must be in (0, 1], got {self.limit_share}")
         if self.margin < 0 or self.restarts < 0:
             raise ValueError(
                 f"retiming margin and restarts must be >= 0, got {self.margin}, {self.restarts}"
@@ -172,6 +200,32 @@ def _profile_timing(
     return None
 
 
+def _accel_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
+    arc = _arc(path)
+    length, dt = arc[-1], config.control_period
+    accel = config.limit_share * min(config.limits.braking, config.limits.accel_from_rest)
+    quantum = accel * dt**2
+    points = max(1, int(np.ceil(length / quantum)))
+    quantum = length / points if length > 0 else quantum
+    grid = np.arange(points + 1) * quantum
+    top = int(np.floor(config.limits.top_speed * dt / quantum + 1e-9))
+    cap = turn_speed_cap(
+        path, arc, grid, quantum, top, config.limit_share * config.limits.lateral * dt**2
+    )
+    lag = (grid[None] - arc[:, None]) ** 2  # [H, M + 1]
+    if len(fixed):
+        near = _near_steps(_along(path, arc, grid), fixed, config.separation + config.margin)
+        lag[:-1][near] = np.inf
+        lag[1:][near] = np.inf
+    if length == 0:
+        return path.copy() if np.isfinite(lag[:, 0]).all() else None
+    index = accel_timing_index(lag, cap, stop_at_goal=config.stop_at_goal)
+    if index is None:
+        return None
+    candidate = _along(path, arc, grid[index])
+    return candidate if _apart(candidate, fixed, config.separation) else None
+
+
 def _cheapest_timing(
     grid: np.ndarray, arc: np.ndarray, blocked: np.ndarray, width: int
 ) -> np.ndarray | None:
@@ -216,22 +270,38 @@ def retime(
 ) -> tuple[np.ndarray, int]:
     """A joint plan [N, H, 2] re-timed along its paths, and the number of robots for which
     no timing kept apart (0: every pair keeps `config.separation`)."""
+    out, failed = retime_robots(positions, config)
+    return out, len(failed)
+
+
+def retime_robots(
+    positions: np.ndarray,
+    config: RetimingConfig = RetimingConfig(),
+    fixed: np.ndarray | None = None,
+) -> tuple[np.ndarray, list[int]]:
+    """`retime`, naming the robots left unresolved (they keep their planned timing). fixed
+    [K, H, 2]: robots already timed that every robot here keeps apart from as well."""
     positions = np.asarray(positions, dtype=float)
-    timing = _delay_timing if config.kind == "delay" else _profile_timing
+    fixed = np.empty((0, *positions.shape[1:])) if fixed is None else np.asarray(fixed, float)
+    timing = {"delay": _delay_timing, "profile": _profile_timing, "accel": _accel_timing}[
+        config.kind
+    ]
     order = list(path_order(positions))
-    best, best_failed = positions, len(positions) + 1
+    if config.longest_first:
+        order = order[::-1]
+    best, best_failed = positions, list(range(len(positions) + 1))
     for _ in range(config.restarts + 1):
         out, failed = positions.copy(), []
         for rank, robot in enumerate(order):
             done = [r for r in order[:rank] if r not in failed]
-            timed = timing(positions[robot], out[done], config)
+            timed = timing(positions[robot], np.concatenate([fixed, out[done]]), config)
             if timed is None:
                 failed.append(robot)
             else:
                 out[robot] = timed
-        if len(failed) < best_failed:
-            best, best_failed = out, len(failed)
+        if len(failed) < len(best_failed):
+            best, best_failed = out, failed
         if not failed:
             break
         order = [failed[0]] + [r for r in order if r != failed[0]]
-    return best, best_failed
+    return best, sorted(int(r) for r in best_failed)

@@ -12,7 +12,7 @@ import torch
 
 from mrdiff.guidance.separation import shortfall
 
-__all__ = ["place_cost", "PlaceTerm"]
+__all__ = ["place_cost", "PlaceTerm", "OthersPlacesTerm"]
 
 
 def place_cost(positions: torch.Tensor, places: torch.Tensor, margin: float) -> torch.Tensor:
@@ -39,3 +39,23 @@ class PlaceTerm:
 
     def __call__(self, joint: torch.Tensor) -> torch.Tensor:
         return -place_cost(joint, self.places, self.margin).sum()
+
+
+class OthersPlacesTerm:
+    """The place term for robots planned alone: -sum over each row's plan [B, H, 2] of the
+    squared shortfall to the places given for that row, points [B, Q, 2] (the other robots'
+    starts and goals), summed over rows."""
+
+    acts_on = "robots"
+
+    def __init__(self, points: torch.Tensor, margin: float):
+        if margin <= 0:
+            raise ValueError(f"the place margin must be positive, got {margin}")
+        self.points = torch.as_tensor(points, dtype=torch.float32)
+        self.margin = margin
+
+    def __call__(self, plans: torch.Tensor) -> torch.Tensor:
+        if len(plans) != len(self.points):
+            raise ValueError(f"places are given for {len(self.points)} rows, not {len(plans)}")
+        gap = plans[:, None] - self.points[:, :, None].to(plans)  # [B, Q, H, 2]
+        return -shortfall(gap, self.margin).square().sum()

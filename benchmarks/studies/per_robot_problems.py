@@ -1,0 +1,98 @@
+"""Per-robot problem sets: our model planner beside the classical grid planner, by the strict
+criterion, set by set.
+
+Each set of a split of configs/problems.yaml (--split validation, where choices are made; the
+test split is planned once, at the end) is planned by both planners in one run, problem by
+problem: the model planner (`mrdiff.coordination.per_robot.plan_with_model`, the home's latest
+diffusion_checkpoint) and the grid planner (`mrdiff.coordination.grid_planner.plan_on_grid`,
+pymapf). Printed per set and planner: successes with the 95 % Wilson interval, the failures by
+reason (pair, wall, dynamics, goal, time), the median seconds to a successful plan, and the
+ratio of the planners' median seconds over the problems both planned.
+
+    MRDIFF_HOME=.mrdiff python -m benchmarks.studies.per_robot_problems --split validation \
+        --count 4 --sets random8 swap8
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+
+import numpy as np
+import yaml
+
+from benchmarks.common import ROOT, argument_parser, cpu_name, stored
+from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
+from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
+from mrdiff.maze import load_maze
+from mrdiff.problems import problem_set, split_sets
+from mrdiff.stats import wilson_interval
+from mrdiff.success import SuccessCriterion
+
+PROBLEMS = ROOT / "configs" / "problems.yaml"
+
+
+def summary(name: str, planner: str, results: list) -> dict:
+    """One printed row: successes, interval, failures by reason, median seconds to success."""
+    wins = [r for r in results if r.verdict["success"]]
+    low, high = wilson_interval(len(wins), len(results))
+    return {
+        "set": name,
+        "planner": planner,
+        "success": f"{len(wins)}/{len(results)}",
+        "interval": [round(low, 3), round(high, 3)],
+        "failures": dict(Counter(r.verdict["failure"] for r in results if r.verdict["failure"])),
+        "median_seconds_to_success": round(float(np.median([r.seconds for r in wins])), 2)
+        if wins
+        else None,
+        "median_seconds": round(float(np.median([r.seconds for r in results])), 2),
+    }
+
+
+def main() -> None:
+    parser = argument_parser(__doc__)
+    parser.add_argument("--split", default="validation", choices=["validation", "test"])
+    parser.add_argument(
+        "--sets", nargs="*", help="set names (random8, swap16, ...); all by default"
+    )
+    parser.add_argument("--count", type=int, help="the first COUNT problems of each set")
+    parser.add_argument("--time-limit", type=float, default=60.0)
+    parser.add_argument("--out", help="write the rows as JSON lines to this file")
+    args = parser.parse_args()
+    import torch
+
+    from mrdiff.diffusion.model import from_checkpoint
+
+    torch.set_num_threads(2)
+    model = from_checkpoint(stored("diffusion_checkpoint"))
+    maze = load_maze("paper")
+    split = yaml.safe_load(PROBLEMS.read_text())[args.split]
+    criterion = SuccessCriterion(time_limit=args.time_limit)
+    model_config = ModelPlannerConfig(criterion=criterion)
+    grid_config = GridPlannerConfig(criterion=criterion)
+    print(f"{cpu_name()}; split {args.split} (seed {split['seed']})", flush=True)
+    rows = []
+    for config in split_sets(split):
+        if args.sets and config.name not in args.sets:
+            continue
+        problems = problem_set(config, maze)[: args.count]
+        ours, grid = [], []
+        begin = time.perf_counter()
+        for index, problem in enumerate(problems):
+            starts, goals = problem.starts(), problem.goals()
+            ours.append(plan_with_model(model, starts, goals, maze, model_config, seed=index))
+            grid.append(plan_on_grid(starts, goals, maze, model.horizon, grid_config))
+        ratio = np.median([a.seconds for a in ours]) / np.median([b.seconds for b in grid])
+        for planner, results in (("model", ours), ("grid", grid)):
+            row = {**summary(config.name, planner, results), "model_over_grid_time": ratio}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+        print(f"  ({time.perf_counter() - begin:.0f} s for the set)", flush=True)
+    if args.out:
+        with open(args.out, "w") as out:
+            out.writelines(json.dumps(row) + "\n" for row in rows)
+
+
+if __name__ == "__main__":
+    main()

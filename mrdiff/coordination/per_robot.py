@@ -1,0 +1,203 @@
+"""Joint plans for per-robot problems from the single-robot diffusion model.
+
+Each robot's path is sampled with the wall-safe sampler's wall cost (`mrdiff.safe_sampling`)
+and a place term (off the other robots' starts and goals, where they stand still, so that the
+paths can be timed in any order); a path that is not wall-safe is drawn again, up to the
+sampler's attempts. The paths are then timed within the car's acceleration limits, longest
+path first, each robot keeping apart from those timed before it (`retime_robots`, kind
+"accel"). While the joint plan fails the success criterion, the robots at fault (left without
+a timing, wall-unsafe, or over the limits) get fresh paths from fresh noise and are timed
+against the robots already timed, which stay fixed; every round counts against the time
+limit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from mrdiff.coordination.retiming import RetimingConfig, retime_robots
+from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.guidance.clearance import ClearanceTerm
+from mrdiff.guidance.conflict import ConflictTerm
+from mrdiff.guidance.guide import Guide
+from mrdiff.guidance.place import OthersPlacesTerm
+from mrdiff.maze import Maze
+from mrdiff.safe_sampling import WallSafetyConfig
+from mrdiff.sim.limits import check_dynamics
+from mrdiff.success import SuccessCriterion, joint_success
+from mrdiff.validity import plan_validity, swept_clearance
+
+__all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]
+
+
+@dataclass(frozen=True)
+class JointPlan:
+    """A planner's answer to one problem: positions [N, H, 2] (None when it found none), the
+    seconds it took (every attempt), the rounds it used and the criterion's verdict."""
+
+    positions: np.ndarray | None
+    seconds: float
+    rounds: int
+    verdict: dict
+
+
+@dataclass(frozen=True)
+class ModelPlannerConfig:
+    """How `plan_with_model` plans."""
+
+    wall_safety: WallSafetyConfig = field(default_factory=WallSafetyConfig)
+    """The wall cost and attempts of each robot's path."""
+    place_scale: float = 0.003
+    """Weight of the term that keeps each path off the other robots' starts and goals (0:
+    off)."""
+    conflict_scale: float = 0.001
+    """Weight of the conflict term on a replanned robot: off the timed plans of the robots
+    kept, near the same time (`mrdiff.guidance.conflict`; 0: off)."""
+    conflict_margin: float = 0.8
+    """Distance the conflict term pushes below (m)."""
+    conflict_window: int = 5
+    """Timesteps before and after the same t that the conflict term also keeps clear of."""
+    retiming: RetimingConfig = field(
+        default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
+    )
+    """The timing of the paths (kind "accel": within the car's limits)."""
+    rounds: int = 8
+    """Rounds of fresh paths for the robots at fault, counting the first."""
+    criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
+    """What a joint plan must keep; its time limit stops the rounds."""
+
+    def __post_init__(self) -> None:
+        if self.rounds < 1:
+            raise ValueError(f"rounds must be >= 1, got {self.rounds}")
+        for name in ("place_scale", "conflict_scale"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.conflict_margin <= 0 or self.conflict_window < 0:
+            raise ValueError(
+                f"need conflict_margin > 0 and conflict_window >= 0, got "
+                f"{self.conflict_margin}, {self.conflict_window}"
+            )
+
+
+def blockers(
+    path: np.ndarray, timed: np.ndarray, candidates: list[int], retiming: RetimingConfig
+) -> list[int]:
+    """The robots among candidates whose timed plan [H, 2] (rows of timed) alone leaves the
+    path [H, 2] without a timing: the other side of its conflicts."""
+    return [
+        j
+        for j in candidates
+        if retime_robots(
+            path[None], dataclasses.replace(retiming, restarts=0), fixed=timed[j : j + 1]
+        )[1]
+    ]
+
+
+def robots_at_fault(
+    positions: np.ndarray, maze: Maze, criterion: SuccessCriterion, unresolved: list[int]
+) -> list[int]:
+    """Robots whose path must change: left without a timing, wall-unsafe, or over the
+    car's limits."""
+    unsafe = swept_clearance(maze, positions) < criterion.radius
+    over = ~check_dynamics(
+        positions, criterion.control_period, criterion.limits, criterion.limits_tolerance
+    )["within_limits"]
+    return sorted(set(unresolved) | set(np.flatnonzero(unsafe | over).tolist()))
+
+
+def _others_places(starts: np.ndarray, goals: np.ndarray, robots: np.ndarray) -> np.ndarray:
+    """[len(robots), 2 (N - 1), 2]: every other robot's start and goal, for each robot."""
+    places = np.stack([starts, goals], axis=1)  # [N, 2, 2]
+    return np.stack([np.delete(places, r, axis=0).reshape(-1, 2) for r in robots]).astype(
+        np.float32
+    )
+
+
+def sample_paths(
+    model: TrajectoryDiffusion,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    maze: Maze,
+    config: ModelPlannerConfig,
+    *,
+    seed: int,
+    robots: list[int] | None = None,
+    fixed: np.ndarray | None = None,
+) -> np.ndarray:
+    """Paths [len(robots), H, 2] of the given robots (default: all), each off the walls and
+    off every other robot's start and goal (and, given fixed [K, H, 2], off those plans near
+    the same time), a plan that is not wall-safe drawn again up to `wall_safety.attempts`
+    samples."""
+    robots = np.arange(len(starts)) if robots is None else np.asarray(robots, dtype=int)
+    guidance = config.wall_safety.guidance()
+    paths = np.empty((len(robots), model.horizon, 2))
+    pending = np.arange(len(robots))
+    for number in range(config.wall_safety.attempts):
+        chosen = robots[pending]
+        terms = [(guidance.clearance_scale, ClearanceTerm(
+            maze, guidance.clearance_margin, guidance.clearance_cap
+        ))]  # fmt: skip
+        if len(starts) > 1:
+            others = torch.as_tensor(_others_places(starts, goals, chosen))
+            terms.append((config.place_scale, OthersPlacesTerm(others, guidance.place_margin)))
+        if fixed is not None and len(fixed):
+            tiled = torch.as_tensor(np.broadcast_to(fixed, (len(chosen), *fixed.shape)).copy())
+            conflict = ConflictTerm(tiled, config.conflict_margin, config.conflict_window)
+            terms.append((config.conflict_scale, conflict))
+        draw = int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
+        fresh = model.sample(
+            torch.as_tensor(starts[chosen], dtype=torch.float32),
+            torch.as_tensor(goals[chosen], dtype=torch.float32),
+            seed=draw,
+            guide=Guide(model, guidance, terms, n_robots=1),
+        ).numpy()[..., :2]
+        paths[pending] = fresh
+        safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]
+        pending = pending[~safe]
+        if not len(pending):
+            break
+    return paths
+
+
+def plan_with_model(
+    model: TrajectoryDiffusion,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    maze: Maze,
+    config: ModelPlannerConfig = ModelPlannerConfig(),
+    *,
+    seed: int = 0,
+) -> JointPlan:
+    """A joint plan [N, H, 2] for robots from starts to goals [N, 2]."""
+    begin = time.perf_counter()
+    starts, goals = np.asarray(starts, float), np.asarray(goals, float)
+    limit = config.criterion.time_limit
+    paths = sample_paths(model, starts, goals, maze, config, seed=seed)
+    timed, unresolved = retime_robots(paths, config.retiming)
+    rounds = 1
+    while rounds < config.rounds and time.perf_counter() - begin < limit:
+        fault = robots_at_fault(timed, maze, config.criterion, unresolved)
+        if not fault:
+            break
+        # As conflict-based search branches on both robots of a conflict: the robots whose
+        # plans block an unresolved one are replanned with it.
+        others = [r for r in range(len(timed)) if r not in fault]
+        for robot in unresolved:
+            fault = sorted(set(fault) | set(blockers(paths[robot], timed, others, config.retiming)))
+        keep = [r for r in range(len(timed)) if r not in fault]
+        round_seed = int(np.random.SeedSequence([seed, rounds]).generate_state(1)[0])
+        paths[fault] = sample_paths(
+            model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=timed[keep]
+        )
+        again, left = retime_robots(paths[fault], config.retiming, fixed=timed[keep])
+        timed[fault] = again
+        unresolved = [fault[i] for i in left]
+        rounds += 1
+    seconds = time.perf_counter() - begin
+    verdict = joint_success(timed, goals, maze, seconds=seconds, criterion=config.criterion)
+    return JointPlan(positions=timed, seconds=seconds, rounds=rounds, verdict=verdict)

@@ -1,0 +1,151 @@
+"""Problem sets of per-robot problems, the conflict and places terms, and the two planners
+that solve them (the diffusion model's and the classical grid planner)."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
+from mrdiff.coordination.grid_planner import (
+    GridPlanError,
+    GridPlannerConfig,
+    free_cells,
+    plan_on_grid,
+)
+from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
+from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.guidance.conflict import conflict_cost
+from mrdiff.guidance.place import OthersPlacesTerm
+from mrdiff.maze import Maze, load_maze
+from mrdiff.problems import ProblemError, ProblemSetConfig, problem_set, split_sets
+from mrdiff.success import joint_success
+from mrdiff.validity import body_route_length
+
+OPEN = Maze.from_yaml_text("name: open\narena: [-6, -6, 6, 6]\nwalls: []\n")
+
+
+@pytest.mark.parametrize("kind", ["random", "swap", "crossing"])
+def test_every_kind_gives_valid_problems_apart_and_off_the_walls(kind):
+    maze = load_maze("paper")
+    config = ProblemSetConfig(kind=kind, n_robots=8, count=3, seed=5)
+    problems = problem_set(config, maze)
+    assert [p.name for p in problems] == [f"{kind}8-0", f"{kind}8-1", f"{kind}8-2"]
+    for problem in problems:
+        points = np.concatenate([problem.starts(), problem.goals()])
+        gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
+        assert gaps[np.triu_indices(len(points), 1)].min() >= config.min_gap
+        assert maze.sdf(points).min() >= config.clearance
+        assert not problem.is_formation and problem.n_robots == 8
+    again = problem_set(config, maze)
+    np.testing.assert_array_equal(again[2].goals(), problems[2].goals())
+
+
+def test_random_routes_lie_in_their_bounds_and_swaps_exchange_places():
+    maze = load_maze("paper")
+    config = ProblemSetConfig(kind="random", n_robots=6, count=2, seed=1, min_route=5, max_route=20)
+    for problem in problem_set(config, maze):
+        route = body_route_length(maze, problem.starts(), problem.goals())
+        assert ((route >= 5) & (route <= 20)).all()
+    swap = problem_set(ProblemSetConfig(kind="swap", n_robots=6, count=1, seed=2), maze)[0]
+    starts, goals = swap.starts(), swap.goals()
+    # Group A (robots 0-2) ends where group B (3-5) starts: each goal of A is within a few
+    # metres of B's starts, and the groups' centres are 15-35 m apart by route.
+    a, b = starts[:3].mean(0), starts[3:].mean(0)
+    assert np.linalg.norm(goals[:3].mean(0) - b) < 4 and np.linalg.norm(goals[3:].mean(0) - a) < 4
+    assert 10 <= body_route_length(maze, a, b)[0] <= 40
+
+
+def test_a_split_derives_each_sets_seed_from_its_own_kind_and_size():
+    split = {"seed": 7, "count": 2, "kinds": ["random", "swap"], "sizes": [4, 8]}
+    sets = {c.name: c for c in split_sets(split)}
+    assert set(sets) == {"random4", "random8", "swap4", "swap8"}
+    alone = split_sets({"seed": 7, "count": 2, "kinds": ["swap"], "sizes": [8]})
+    assert alone[0].seed == sets["swap8"].seed  # the same set whichever others the split has
+    assert len({c.seed for c in sets.values()}) == 4
+    shipped = yaml.safe_load(open("configs/problems.yaml"))
+    assert {c.name for c in split_sets(shipped["test"])} >= {"random32", "random64", "swap16"}
+    with pytest.raises(ProblemError, match="unknown: \\['size'\\]"):
+        split_sets({"seed": 1, "count": 1, "size": [4]})
+
+
+def test_bad_problem_sets_are_refused_with_the_value_named():
+    with pytest.raises(ProblemError, match="swap problems need an even n_robots >= 2"):
+        ProblemSetConfig(kind="swap", n_robots=5, count=1, seed=0)
+    with pytest.raises(ProblemError, match="problem kind must be one of"):
+        ProblemSetConfig(kind="ring", n_robots=4, count=1, seed=0)
+    tiny = Maze.from_yaml_text("name: tiny\narena: [0, 0, 3, 3]\nwalls: []\n")
+    with pytest.raises(ProblemError, match="could not place 16 robots 1.0 m apart"):
+        problem_set(ProblemSetConfig(kind="random", n_robots=16, count=1, seed=0, maze="tiny",
+                                     min_route=0.5), tiny)  # fmt: skip
+
+
+def test_the_conflict_cost_counts_the_others_near_the_same_time_by_hand():
+    plans = torch.zeros(1, 5, 2)  # one robot standing at the origin
+    fixed = torch.full((1, 1, 5, 2), 10.0)
+    fixed[0, 0, 2] = torch.tensor([0.3, 0.0])  # another robot 0.3 m away at t = 2 only
+    # Window 0: only t = 2 counts, (margin - 0.3)^2 with margin 0.8: 0.25.
+    assert conflict_cost(plans, fixed, 0.8, 0).item() == pytest.approx(0.25, rel=1e-4)
+    # Window 1: t = 1, 2, 3 of the robot each see the other's t = 2: three times.
+    assert conflict_cost(plans, fixed, 0.8, 1).item() == pytest.approx(0.75, rel=1e-4)
+    with pytest.raises(ValueError, match=r"fixed must be \[1, K, 5, 2\]"):
+        conflict_cost(plans, torch.zeros(1, 1, 4, 2), 0.8, 0)
+
+
+def test_the_others_places_term_is_the_hinge_to_each_rows_places():
+    plans = torch.zeros(2, 3, 2)
+    points = torch.tensor([[[0.5, 0.0]], [[5.0, 0.0]]])  # row 0 near a place, row 1 not
+    term = OthersPlacesTerm(points, 0.8)
+    assert term(plans).item() == pytest.approx(-3 * 0.3**2, rel=1e-4)
+
+
+def test_the_grid_planner_swaps_two_robots_and_names_a_bad_solver():
+    free, centres = free_cells(OPEN, GridPlannerConfig())
+    assert free.shape == (16, 16) and centres.shape == (16, 16, 2)
+    assert not free[0].any() or OPEN.sdf(centres[0][free[0]]).min() >= 0.404
+    starts, goals = np.array([[-4.0, 0.0], [4.0, 0.0]]), np.array([[4.0, 0.0], [-4.0, 0.0]])
+    result = plan_on_grid(starts, goals, OPEN, 120)
+    assert result.positions.shape == (2, 120, 2)
+    np.testing.assert_allclose(result.positions[:, 0], starts)
+    np.testing.assert_allclose(result.positions[:, -1], goals, atol=1e-9)
+    assert result.verdict == joint_success(result.positions, goals, OPEN, seconds=result.seconds)
+    assert result.verdict["pair_ok"] and result.verdict["wall_ok"]
+    with pytest.raises(GridPlanError, match="solver must be one of"):
+        GridPlannerConfig(solver="astar")
+
+
+def test_the_model_planner_returns_a_judged_plan_from_each_start_to_its_goal():
+    torch.manual_seed(0)
+    config = DiffusionConfig(knots=0, n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
+    low, high = torch.tensor([-6.0, -6.0, -3.0, -3.0]), torch.tensor([6.0, 6.0, 3.0, 3.0])
+    model = TrajectoryDiffusion(config, 32, low, high)
+    starts, goals = np.array([[-4.0, -2.0], [-4.0, 2.0]]), np.array([[4.0, -2.0], [4.0, 2.0]])
+    planner = ModelPlannerConfig(rounds=2)
+    result = plan_with_model(model, starts, goals, OPEN, planner, seed=3)
+    assert result.positions.shape == (2, 32, 2) and 1 <= result.rounds <= 2
+    np.testing.assert_allclose(result.positions[:, 0], starts, atol=1e-4)
+    np.testing.assert_allclose(result.positions[:, -1], goals, atol=1e-4)
+    again = joint_success(result.positions, goals, OPEN, seconds=result.seconds)
+    assert again == result.verdict
+    with pytest.raises(ValueError, match="rounds must be >= 1, got 0"):
+        ModelPlannerConfig(rounds=0)
+
+
+def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell():
+    # Robot 0 passes cell (0, 1) at step 1; robot 1 reaches it at step 2 from (1, 1).
+    cells = [[(0, 0), (0, 1), (0, 2)], [(1, 1), (1, 1), (0, 1), (0, 0)]]
+    needs = visit_dependencies(cells)
+    # Robot 1's waypoints: start 0, (1, 1) 1, (0, 1) 2, (0, 0) 3: it may not pass waypoint 1
+    # before robot 0 has reached its waypoint after (0, 1), (0, 2), which is its waypoint 3;
+    # and it may not pass waypoint 2 (towards (0, 0)) before robot 0 left (0, 0): waypoint 2.
+    assert sorted(needs[1]) == [(0, 2, 3), (0, 3, 2)]
+    assert needs[0] == []
+    # Driven on lines: robot 1 waits at its waypoint 1 until robot 0 reaches its waypoint 3.
+    arcs = [np.array([0.0, 0.0, 1.0, 2.0, 2.0]), np.array([0.0, 0.0, 1.0, 2.0, 2.0])]
+    caps = [np.array([[0.0, 3.0], [2.9, 2.9]])] * 2
+    s = drive_in_order(arcs, caps, needs, horizon=60, accel=1.8, dt=0.14)
+    reach = int(np.argmax(s[0] >= 2.0 - 1e-9))
+    assert (s[1, :reach] <= 0.0 + 1e-9).all() and s[1, -1] == pytest.approx(2.0)
+    # Speeds change by at most accel dt a period (the last step into the stop by 5 % more).
+    speed = np.diff(s, axis=1) / 0.14
+    assert (np.abs(np.diff(speed, axis=1)) / 0.14 <= 1.8 * 1.05).all()
