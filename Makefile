@@ -10,7 +10,7 @@ export MRDIFF_HOME ?= $(CURDIR)/.mrdiff
 export DAGSTER_HOME ?= $(MRDIFF_HOME)/dagster
 MLFLOW_URI = $${MLFLOW_TRACKING_URI:-sqlite:///$(MRDIFF_HOME)/mlflow.db}
 
-.PHONY: install test lint run smoke rerun-stale sweep seed-study ui bench
+.PHONY: install test lint run smoke rerun-stale sweep problems seed-study ui bench
 
 # The CPU build of torch first: a bare `torch` requirement would pull a multi-GB CUDA build.
 $(STAMP): pyproject.toml
@@ -59,6 +59,15 @@ rerun-stale: install
 sweep: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.sweeps
+
+# The per-robot problem sets (configs/problems.yaml): every set of SPLIT planned by the model
+# planner and the classical grid planner, one run per set, then judged (problem_table).
+# Needs diffusion_checkpoint (make run). PROBLEMS_CONFIG: run config (e.g. problem_plans' count).
+SPLIT ?= validation
+PROBLEMS_CONFIG ?=
+problems: install
+	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
+	$(PY) -m pipeline.problem_sets --split $(SPLIT) $(if $(PROBLEMS_CONFIG),-c $(PROBLEMS_CONFIG))
 
 # The seed study (pipeline/seed_study.py): SEEDS retrained and planned, one run per seed on a
 # dask cluster (2 local workers, or $MRDIFF_DASK_SCHEDULER), then seed_study/summary.

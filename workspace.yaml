@@ -2,3 +2,4 @@ load_from:
   - python_module: pipeline
   - python_module: pipeline.sweeps
   - python_module: pipeline.seed_study
+  - python_module: pipeline.problem_sets

@@ -10,6 +10,7 @@ from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.maze import load_maze
 from mrdiff.metrics import interference, step_ratios
 from mrdiff.stats import paired_comparison, wilson_interval
+from mrdiff.success import FAILURE_REASONS, joint_success
 
 __all__ = [
     "joint_positions",
@@ -34,9 +35,11 @@ def joint_positions(plans: pd.DataFrame) -> dict[tuple, np.ndarray]:
 
 def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
     """metric_table: one row per (scenario, method, repeat) with the interference metrics,
-    the collision measures of `joint_conflicts`, the largest step and step ratio over the
-    robots (the plan-quality check's bounds), and `paired` (the repeat is one of the paired
-    repeats the rates are summarised over)."""
+    the collision measures of `joint_conflicts`, the strict criterion's verdict
+    (`mrdiff.success.joint_success`, its time the plan's seconds: strict_success, failure and
+    its measures), the largest step and step ratio over the robots (the plan-quality check's
+    bounds), and `paired` (the repeat is one of the paired repeats the rates are summarised
+    over)."""
     rows, mazes = [], {}
     firsts = plans[plans.t == 0].sort_values(["scenario", "method", "repeat", "agent"])
     by_key = {k: g for k, g in firsts.groupby(["scenario", "method", "repeat"], sort=False)}
@@ -55,6 +58,7 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
                 "paired": bool(first.paired.iloc[0]) if "paired" in first else True,
                 **interference(positions, goals, maze),
                 **joint_conflicts(positions, maze),
+                **_strict(positions, goals, maze, float(first.plan_seconds.iloc[0])),
                 "max_step_m": float(steps.max()),
                 "max_step_ratio": float(ratio.max()),
                 "plan_seconds": float(first.plan_seconds.iloc[0]),
@@ -64,11 +68,20 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _strict(positions, goals, maze, seconds: float) -> dict:
+    verdict = joint_success(positions, goals, maze, seconds=seconds)
+    flags = {f"{reason}_ok" for reason in FAILURE_REASONS}
+    renamed = {"success": "strict_success", "min_pair_distance_m": "min_pair_step_m"}
+    return {renamed.get(k, k): v for k, v in verdict.items() if k not in flags}
+
+
 def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
     """Per (scenario, method): the share of collision-free joint plans over every plan
     (`success`, in [0, 1]), its Wilson interval and the number of plans; the share that the
     first sample already made collision-free (`first_success`; below `success` only for a
-    method whose plans are sampled again), and the most seconds any one plan took."""
+    method whose plans are sampled again), and the most seconds any one plan took. With the
+    strict criterion's columns: `strict_success` with its interval, and the plans failing by
+    each reason (`failed_pair`, `failed_wall`, ...)."""
     rows = []
     for (scenario, method), group in metrics.groupby(["scenario", "method"]):
         hits, plans = int(group.collision_free.sum()), len(group)
@@ -78,6 +91,12 @@ def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.Data
         row["first_success"] = float(first.mean())
         row["plan_seconds_max"] = float(group.get("plan_seconds", pd.Series([np.nan])).max())
         row["n_robots"] = int(group.n_robots.iloc[0])
+        if "strict_success" in group:
+            strict = int(group.strict_success.sum())
+            strict_low, strict_high = wilson_interval(strict, plans, confidence=confidence)
+            row |= {"strict_success": strict / plans, "strict_low": strict_low}
+            row |= {"strict_high": strict_high}
+            row |= {f"failed_{r}": int((group.failure == r).sum()) for r in FAILURE_REASONS}
         rows.append(row | {"success_low": low, "success_high": high, "plans": plans})
     return pd.DataFrame(rows)
 

@@ -1,8 +1,10 @@
 """The strict success criterion of a joint plan, against hand-made plans."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
+from mrdiff.evaluation import evaluate_plans, success_rates
 from mrdiff.maze import Maze
 from mrdiff.success import FAILURE_REASONS, SuccessCriterion, failure_reason, joint_success
 
@@ -86,3 +88,45 @@ def test_failure_reason_and_the_criterion_refuse_what_they_cannot_read():
         joint_success(np.zeros((2, 4, 2)), np.zeros((3, 2)), OPEN)
     with pytest.raises(ValueError, match="NaN"):
         joint_success(np.full((2, 4, 2), np.nan), np.zeros((2, 2)), OPEN)
+
+
+def _table(method: str, plans: np.ndarray, seconds: float) -> pd.DataFrame:
+    """A guided_plans table of one joint plan [N, H, 2] in the paper maze."""
+    n, horizon, _ = plans.shape
+    return pd.DataFrame(
+        {
+            "scenario": "hand",
+            "maze": "paper",
+            "method": method,
+            "repeat": 0,
+            "agent": np.repeat(np.arange(n), horizon),
+            "t": np.tile(np.arange(horizon), n),
+            "x": plans[..., 0].ravel(),
+            "y": plans[..., 1].ravel(),
+            "vx": 0.0,
+            "vy": 0.0,
+            "goal_x": np.repeat(plans[:, -1, 0], horizon),
+            "goal_y": np.repeat(plans[:, -1, 1], horizon),
+            "plan_seconds": seconds,
+            "paired": True,
+            "attempt": 0,
+        }
+    )
+
+
+def test_metric_table_carries_the_verdict_and_the_rates_count_each_failure_by_reason():
+    # The paper maze's bottom outer corridor, y in [-15, -11.5].
+    lanes = np.stack([line([-10, -13.5], [-6, -13.5]), line([-10, -12.5], [-6, -12.5])])
+    swap = lanes.copy()
+    swap[1] = swap[0][::-1]  # head-on on one lane: they meet
+    slow = _table("slow", lanes, 75.0)
+    plans = pd.concat([_table("lanes", lanes, 1.0), _table("swap", swap, 1.0), slow])
+    metrics = evaluate_plans(plans).set_index("method")
+    assert metrics.loc["lanes", "strict_success"] and metrics.loc["lanes", "failure"] == ""
+    assert metrics.loc["swap", "failure"] == "pair" and not metrics.loc["swap", "strict_success"]
+    assert metrics.loc["slow", "failure"] == "time"
+    rates = success_rates(metrics.reset_index()).set_index("method")
+    assert rates.loc["lanes", "strict_success"] == 1.0 and rates.loc["swap", "failed_pair"] == 1
+    assert rates.loc["slow", "failed_time"] == 1 and rates.loc["slow", "failed_pair"] == 0
+    low, high = rates.loc["swap", ["strict_low", "strict_high"]]
+    assert low == 0.0 and 0.7 < high < 0.8  # Wilson's 95 % interval of 0 in 1

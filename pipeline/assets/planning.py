@@ -299,7 +299,7 @@ def summary_markdown(summary) -> str:
 
 
 @dg.asset(
-    code_version="4",  # 4: the first sample's success and the longest plan
+    code_version="5",  # 5: the strict criterion's verdict and failures by reason
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},

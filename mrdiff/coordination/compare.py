@@ -1,0 +1,121 @@
+"""A problem set planned by our model planner and the classical grid planner side by side:
+the plans as a table, each joint plan's verdict by the strict criterion, and the summary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
+from mrdiff.coordination.per_robot import JointPlan, ModelPlannerConfig, plan_with_model
+from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.maze import Maze
+from mrdiff.planning import Scenario
+from mrdiff.stats import wilson_interval
+from mrdiff.success import FAILURE_REASONS, SuccessCriterion, joint_success
+
+__all__ = ["PLANNERS", "plan_side_by_side", "judge_plans", "problem_summary"]
+
+PLANNERS = ("model", "grid")
+
+
+def plan_side_by_side(
+    model: TrajectoryDiffusion,
+    problems: list[Scenario],
+    maze: Maze,
+    model_config: ModelPlannerConfig,
+    grid_config: GridPlannerConfig,
+    *,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """The plans, one row per (problem, planner, agent, t) with x, y, the goal, and the
+    joint plan's seconds and rounds; a planner that found no plan has one row per agent at
+    t = 0 with x, y NaN. Problem k of the model planner draws its noise from (seed, k)."""
+    rows = []
+    for index, problem in enumerate(problems):
+        starts, goals = problem.starts(), problem.goals()
+        results: dict[str, JointPlan] = {
+            "model": plan_with_model(
+                model, starts, goals, maze, model_config, seed=_seed(seed, index)
+            ),
+            "grid": plan_on_grid(starts, goals, maze, model.horizon, grid_config),
+        }
+        for planner, result in results.items():
+            positions = result.positions
+            if positions is None:
+                positions = np.full((problem.n_robots, 1, 2), np.nan)
+            n, horizon, _ = positions.shape
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "problem": problem.name,
+                        "planner": planner,
+                        "agent": np.repeat(np.arange(n), horizon).astype(np.int16),
+                        "t": np.tile(np.arange(horizon), n).astype(np.int16),
+                        "x": positions[..., 0].ravel(),
+                        "y": positions[..., 1].ravel(),
+                        "goal_x": np.repeat(goals[:, 0], horizon),
+                        "goal_y": np.repeat(goals[:, 1], horizon),
+                        "seconds": result.seconds,
+                        "rounds": result.rounds,
+                    }
+                )
+            )
+    return pd.concat(rows, ignore_index=True)
+
+
+def judge_plans(
+    plans: pd.DataFrame, maze: Maze, criterion: SuccessCriterion | None = None
+) -> pd.DataFrame:
+    """One row per (problem, planner): the criterion's verdict on `plan_side_by_side`'s
+    plans (a missing plan fails by time), with n_robots, seconds and rounds."""
+    rows = []
+    ordered = plans.sort_values(["problem", "planner", "agent", "t"], kind="stable")
+    for (problem, planner), group in ordered.groupby(["problem", "planner"], sort=False):
+        n, horizon = group.agent.nunique(), group.t.nunique()
+        positions = group[["x", "y"]].to_numpy(float).reshape(n, horizon, 2)
+        goals = group[group.t == 0][["goal_x", "goal_y"]].to_numpy(float)
+        seconds = float(group.seconds.iloc[0])
+        if np.isnan(positions).any():
+            verdict = {"success": False, "failure": "time"}
+        else:
+            verdict = joint_success(positions, goals, maze, seconds=seconds, criterion=criterion)
+        rows.append(
+            {
+                "problem": problem,
+                "planner": planner,
+                "n_robots": n,
+                "seconds": seconds,
+                "rounds": int(group.rounds.iloc[0]),
+                **verdict,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
+    """Per planner: successes over problems with the 95 % Wilson interval, failures by
+    reason, the median seconds to a successful plan, and the median seconds over all."""
+    rows = []
+    for planner, group in verdicts.groupby("planner", sort=False):
+        wins = group[group.success.astype(bool)]
+        low, high = wilson_interval(len(wins), len(group))
+        rows.append(
+            {
+                "planner": planner,
+                "problems": len(group),
+                "success": len(wins) / len(group),
+                "success_low": low,
+                "success_high": high,
+                **{f"failed_{r}": int((group.failure == r).sum()) for r in FAILURE_REASONS},
+                "median_seconds_to_success": float(wins.seconds.median())
+                if len(wins)
+                else float("nan"),
+                "median_seconds": float(group.seconds.median()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _seed(seed: int, index: int) -> int:
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])

@@ -1,0 +1,153 @@
+"""Per-robot problem sets, planned by our model planner and the classical grid planner side by
+side: one static partition per set of configs/problems.yaml ("validation.random8", ...).
+
+`problem_plans` draws its partition's problems (`mrdiff.problems`) and plans them with both
+planners (`mrdiff.coordination.compare`); `problem_table` judges each joint plan by the strict
+criterion and summarises the set, planner by planner. Partitioned assets cannot join the main
+location's `--select '*'`, so they live in their own location (`pipeline.problem_sets`).
+"""
+
+from pathlib import Path
+from typing import ClassVar
+
+import dagster as dg
+import pandas as pd
+import yaml
+from pydantic import Field
+
+from mrdiff.coordination.compare import judge_plans, plan_side_by_side, problem_summary
+from mrdiff.coordination.grid_planner import GridPlannerConfig
+from mrdiff.coordination.per_robot import ModelPlannerConfig
+from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.maze import load_maze
+from mrdiff.problems import problem_set, split_sets
+from mrdiff.success import SuccessCriterion
+from pipeline.edge import EdgeConfig, maze_digest
+from pipeline.stage import StageResult, materialize
+from pipeline.storage import load_upstream
+from pipeline.tracking import MlflowTracking
+
+GROUP = "problem_sets"
+PROBLEMS_FILE = Path(__file__).resolve().parents[2] / "configs" / "problems.yaml"
+SPLITS: dict = yaml.safe_load(PROBLEMS_FILE.read_text())
+SETS = {
+    f"{split}.{config.name}": config for split, raw in SPLITS.items() for config in split_sets(raw)
+}
+PROBLEM_SETS = dg.StaticPartitionsDefinition(list(SETS))
+UPSTREAM = [dg.AssetSpec("diffusion_checkpoint")]
+
+
+class ProblemPlansConfig(EdgeConfig):
+    OP: ClassVar[str] = "problem_plans"
+
+    count: int = Field(
+        0, ge=0, description="Plan the first COUNT problems of the set (0: all of them)."
+    )
+    time_limit: float = Field(
+        60.0, gt=0, description="Seconds a joint plan may take, every attempt counted."
+    )
+    rounds: int = Field(
+        8, ge=1, description="Rounds of fresh paths the model planner gives robots at fault."
+    )
+    grid_solver: str = Field("lacam", description="The pymapf solver of the grid planner.")
+    seed: int = Field(0, description="Seed of the model planner's noise.")
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    partitions_def=PROBLEM_SETS,
+    kinds={"pytorch", "parquet", "mlflow"},
+    owners=["team:mrdiff"],
+    deps=UPSTREAM,
+    description="Joint plans of the partition's per-robot problems by the model planner and "
+    "the classical grid planner, with each plan's verdict.",
+)
+def problem_plans(
+    context: dg.AssetExecutionContext, config: ProblemPlansConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    problem_config = SETS[context.partition_key]
+    maze = load_maze(problem_config.maze)
+    problems = problem_set(problem_config, maze)[: config.count or None]
+    criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
+    model_config = config.library(
+        lambda: ModelPlannerConfig(rounds=config.rounds, criterion=criterion)
+    )
+    grid_config = config.library(
+        lambda: GridPlannerConfig(solver=config.grid_solver, criterion=criterion)
+    )
+
+    def compute(log):
+        model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
+        plans = plan_side_by_side(
+            model, problems, maze, model_config, grid_config, seed=config.seed
+        )
+        summary = problem_summary(judge_plans(plans, maze, criterion))
+        flat = {f"{r.planner}.success": float(r.success) for r in summary.itertuples()}
+        log(0, flat)
+        return StageResult(value=plans, metadata=flat)
+
+    params = {
+        **config.model_dump(),
+        "problem_set": problem_config.__dict__,
+        "problems": [p.definition() for p in problems],
+        "maze_digest": maze_digest(maze),
+    }
+    return materialize(context, mlflow, config=params, compute=compute)
+
+
+class ProblemTableConfig(EdgeConfig):
+    OP: ClassVar[str] = "problem_table"
+
+    time_limit: float = Field(
+        60.0, gt=0, description="Seconds a joint plan may take to count as found."
+    )
+
+
+@dg.asset(
+    code_version="1",
+    group_name=GROUP,
+    partitions_def=PROBLEM_SETS,
+    kinds={"parquet", "mlflow"},
+    owners=["team:mrdiff"],
+    deps=[problem_plans],
+    description="Each planner's success on the partition's problems by the strict criterion "
+    "(95 % Wilson interval), failures by reason and the time to a successful plan.",
+)
+def problem_table(
+    context: dg.AssetExecutionContext, config: ProblemTableConfig, mlflow: MlflowTracking
+) -> dg.Output:
+    problem_config = SETS[context.partition_key]
+    maze = load_maze(problem_config.maze)
+    criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
+
+    def compute(log):
+        verdicts = judge_plans(load_upstream(context, "problem_plans"), maze, criterion)
+        summary = problem_summary(verdicts).assign(problem_set=context.partition_key)
+        flat = {
+            f"{r.planner}.{name}": float(getattr(r, name))
+            for r in summary.itertuples()
+            for name in ("success", "success_low", "success_high", "median_seconds")
+        }
+        log(0, flat)
+        return StageResult(
+            value=verdicts, metadata=flat, tables={"summary": summary_markdown(summary)}
+        )
+
+    params = {**config.model_dump(), "problem_set": context.partition_key}
+    return materialize(context, mlflow, config=params, compute=compute)
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    lines = [
+        "| planner | success | 95 % interval | pair | wall | dynamics | goal | time "
+        "| median s to success |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary.itertuples():
+        lines.append(
+            f"| {r.planner} | {r.success:.0%} of {r.problems} | {r.success_low:.0%}-"
+            f"{r.success_high:.0%} | {r.failed_pair} | {r.failed_wall} | {r.failed_dynamics} "
+            f"| {r.failed_goal} | {r.failed_time} | {r.median_seconds_to_success:.1f} |"
+        )
+    return "\n".join(lines)
