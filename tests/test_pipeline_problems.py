@@ -7,16 +7,14 @@ import sys
 
 import dagster as dg
 import yaml
-from tiny_profile import TINY_OPS
+from tiny_profile import materialize_tiny
 
 from mrdiff.maze import load_maze
 from mrdiff.problems import problem_set
 from pipeline import home
 from pipeline.assets.problems import SETS
-from pipeline.definitions import defs
 from pipeline.problem_sets import defs as problem_defs
-from pipeline.storage import VersionedIOManager, load_latest
-from pipeline.tracking import MlflowTracking
+from pipeline.storage import load_latest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -29,15 +27,7 @@ def test_the_partitions_are_the_sets_of_every_split():
 
 
 def test_a_set_is_planned_by_both_planners_and_judged(instance, tmp_path):
-    upstream = ["single_agent_policy", "trajectories", "diffusion_checkpoint"]
-    ops = {k: v for k, v in TINY_OPS.items() if k in upstream}
-    assert dg.materialize(
-        defs.assets,
-        instance=instance,
-        selection=upstream,
-        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
-        run_config={"ops": ops},
-    ).success
+    materialize_tiny(instance, ["single_agent_policy", "trajectories", "diffusion_checkpoint"])
     config = tmp_path / "problems.yaml"
     plans = {"count": 2, "rounds": 1, "time_limit": 30.0}
     config.write_text(yaml.safe_dump({"ops": {"problem_plans": {"config": plans}}}))

@@ -8,15 +8,13 @@ import dagster as dg
 import pandas as pd
 import pytest
 import yaml
-from tiny_profile import TINY_PIPELINE_OPS
+from tiny_profile import materialize_tiny
 
 from mrdiff.evaluation import choose_guidance_scale, sweep_summary
 from pipeline import home
 from pipeline.assets.sweep import PartitionEntry, check_one_sweep
-from pipeline.definitions import defs
-from pipeline.storage import StoreError, VersionedIOManager, load_latest
+from pipeline.storage import StoreError, load_latest
 from pipeline.sweeps import defs as sweep_defs
-from pipeline.tracking import MlflowTracking
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -66,15 +64,9 @@ def test_the_criterion_over_two_validation_scenarios_needs_every_one():
 
 
 def test_the_sweep_runs_partitions_in_parallel_and_aggregates_them(instance, tmp_path):
-    upstream = ["single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"]
-    ops = {k: v for k, v in TINY_PIPELINE_OPS.items() if k in upstream}
-    assert dg.materialize(
-        defs.assets,
-        instance=instance,
-        selection=upstream,
-        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
-        run_config={"ops": ops},
-    ).success
+    materialize_tiny(
+        instance, ["single_agent_policy", "trajectories", "diffusion_checkpoint", "mappo_critic"]
+    )
     config = tmp_path / "sweep.yaml"
     config.write_text(yaml.safe_dump({"ops": {"lambda_sweep": {"config": {"repeats": 1}}}}))
     env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}

@@ -74,3 +74,21 @@ def write_tiny_config(path):
 
     path.write_text(yaml.safe_dump({"ops": TINY_PIPELINE_OPS}, sort_keys=False))
     return path
+
+
+def materialize_tiny(instance, selection: list[str]) -> None:
+    """The main location's assets of `selection` materialised with the tiny profile."""
+    import dagster as dg
+
+    from pipeline.definitions import defs
+    from pipeline.storage import VersionedIOManager
+    from pipeline.tracking import MlflowTracking
+
+    result = dg.materialize(
+        defs.assets,
+        instance=instance,
+        selection=selection,
+        resources={"io_manager": VersionedIOManager(), "mlflow": MlflowTracking()},
+        run_config={"ops": {k: v for k, v in TINY_PIPELINE_OPS.items() if k in selection}},
+    )
+    assert result.success
