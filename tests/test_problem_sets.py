@@ -13,7 +13,8 @@ from mrdiff.coordination.grid_planner import (
     free_cells,
     plan_on_grid,
 )
-from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
+from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, plan_with_model
+from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.guidance.conflict import conflict_cost
 from mrdiff.guidance.place import OthersPlacesTerm
@@ -149,3 +150,14 @@ def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell(
     # Speeds change by at most accel dt a period (the last step into the stop by 5 % more).
     speed = np.diff(s, axis=1) / 0.14
     assert (np.abs(np.diff(speed, axis=1)) / 0.14 <= 1.8 * 1.05).all()
+
+
+def test_a_blocker_is_the_robot_whose_plan_alone_leaves_a_path_no_timing():
+    horizon = 60
+    path = np.c_[np.linspace(-5, 5, horizon), np.zeros(horizon)]  # west to east along y = 0
+    parked = np.tile([0.0, 0.2], (horizon, 1))  # stands on the path the whole time
+    passing = np.c_[np.zeros(horizon), np.linspace(-5, 5, horizon)]  # crosses it once
+    far = np.tile([0.0, 4.0], (horizon, 1))
+    timed = np.stack([parked, passing, far])
+    config = RetimingConfig(kind="accel", restarts=0)
+    assert blockers(path, timed, [0, 1, 2], config) == [0]

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from mrdiff.coordination.retiming import RetimingConfig, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
@@ -88,14 +89,21 @@ def blockers(
     path: np.ndarray, timed: np.ndarray, candidates: list[int], retiming: RetimingConfig
 ) -> list[int]:
     """The robots among candidates whose timed plan [H, 2] (rows of timed) alone leaves the
-    path [H, 2] without a timing: the other side of its conflicts."""
-    return [
-        j
-        for j in candidates
-        if retime_robots(
-            path[None], dataclasses.replace(retiming, restarts=0), fixed=timed[j : j + 1]
-        )[1]
-    ]
+    path [H, 2] without a timing: the other side of its conflicts. A robot that never comes
+    within the blocking distance of the path (with a step's length to spare) cannot block it
+    and is not timed against."""
+    reach = retiming.separation + retiming.margin
+    reach += np.linalg.norm(np.diff(path, axis=0), axis=-1).max(initial=0.0)
+    tree = cKDTree(path)
+    alone = dataclasses.replace(retiming, restarts=0)
+    out = []
+    for j in candidates:
+        spare = reach + np.linalg.norm(np.diff(timed[j], axis=0), axis=-1).max(initial=0.0)
+        if tree.query(timed[j], distance_upper_bound=spare)[0].min() == np.inf:
+            continue
+        if retime_robots(path[None], alone, fixed=timed[j : j + 1])[1]:
+            out.append(j)
+    return out
 
 
 def robots_at_fault(
