@@ -35,6 +35,7 @@ __all__ = [
     "ContactSim",
     "paired_delta",
     "drive_single_plans",
+    "joint_runs",
 ]
 
 REQUIRED_COLUMNS = ("scenario", "maze", "method", "repeat", "agent", "t", "x", "y")
@@ -351,3 +352,46 @@ def execution_summary(table: pd.DataFrame) -> pd.DataFrame:
         summary[f"{column}_delta"] = deltas
         summary[f"{column}_delta_ci95"] = halves
     return summary
+
+
+def joint_runs(
+    plans: pd.DataFrame,
+    config: ExecutionConfig | None = None,
+    *,
+    settle_seconds: float = 3.0,
+    rest_speed: float = 0.1,
+) -> pd.DataFrame:
+    """Each joint plan of a plan table driven by its cars, judged as a car team needs: one
+    row per (scenario, method, repeat) with `clean` (no car-car and no car-wall contact at
+    any time, every car within goal_radius of its goal and at rest, under rest_speed m/s,
+    settle_seconds after the horizon; the plan's last state is held that long), the share of
+    robot-timesteps in car-car and car-wall contact, and the cars not at rest at their goal."""
+    config = config or ExecutionConfig()
+    period = config.sim.control_period
+    extra = int(round(settle_seconds / period))
+    held = []
+    for _, group in plans.groupby(KEYS + ["agent"], sort=False):
+        last = group[group.t == group.t.max()]
+        tail = pd.concat([last] * extra, ignore_index=True)
+        tail["t"] = group.t.max() + 1 + np.arange(extra)
+        held.append(pd.concat([group, tail], ignore_index=True))
+    executed = execute_plans(pd.concat(held, ignore_index=True), config)
+    rows = []
+    ordered = executed.sort_values([*KEYS, "agent", "t"])
+    for key, group in ordered.groupby(KEYS, sort=False):
+        end = group.t.max()
+        last = group[group.t >= end - 1].sort_values(["agent", "t"])
+        xy = last[["x", "y"]].to_numpy(float).reshape(-1, 2, 2)
+        speed = np.linalg.norm(xy[:, 1] - xy[:, 0], axis=-1) / period
+        settled = group[group.t == end].at_goal.to_numpy(bool) & (speed < rest_speed)
+        car, wall = bool(group.car_contact.any()), bool(group.wall_contact.any())
+        rows.append(
+            {
+                **dict(zip(KEYS, key, strict=True)),
+                "clean": not car and not wall and bool(settled.all()),
+                "car_contact_share": float(group.car_contact.mean()),
+                "wall_contact_share": float(group.wall_contact.mean()),
+                "unsettled_cars": int((~settled).sum()),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -56,3 +56,8 @@ def test_a_set_is_planned_by_both_planners_and_judged(instance, tmp_path):
     # Every failure has its reason; the table is each plan's verdict.
     assert set(table.failure) <= {"", "pair", "wall", "dynamics", "goal", "time"}
     assert (table.success == (table.failure == "")).all()
+    # Every plan that exists was driven by the cars; a missing one has no run.
+    assert {"clean", "car_contact_share", "unsettled_cars"} <= set(table.columns)
+    found = stored.groupby(["problem", "planner"]).x.apply(lambda x: x.notna().all())
+    driven = table.set_index(["problem", "planner"]).clean.notna()
+    assert (driven == found.reindex(driven.index)).all()

@@ -2,10 +2,12 @@
 that solve them (the diffusion model's and the classical grid planner)."""
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 import yaml
 
+from mrdiff.coordination.compare import car_plan_table
 from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
 from mrdiff.coordination.grid_planner import (
     GridPlanError,
@@ -16,6 +18,7 @@ from mrdiff.coordination.grid_planner import (
 from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, plan_with_model
 from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.execution import joint_runs
 from mrdiff.guidance.conflict import conflict_cost
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze, load_maze
@@ -161,3 +164,34 @@ def test_a_blocker_is_the_robot_whose_plan_alone_leaves_a_path_no_timing():
     timed = np.stack([parked, passing, far])
     config = RetimingConfig(kind="accel", restarts=0)
     assert blockers(path, timed, [0, 1, 2], config) == [0]
+
+
+def test_joint_runs_drive_every_plan_and_judge_the_whole_run():
+    # Two cars down the paper maze's bottom outer corridor (y in [-15, -11.5]): on two lanes
+    # 1.5 m apart they run clean; on one lane, head-on, they collide.
+    horizon = 120
+    fraction = np.clip((np.arange(horizon) - 5) / 100, 0, 1)
+    ease = fraction * fraction * (3 - 2 * fraction)
+    lane = np.c_[-10 + 6 * ease, np.full(horizon, -13.7)]
+    other = np.c_[-10 + 6 * ease, np.full(horizon, -12.2)]
+    head_on = np.c_[-4 - 6 * ease, np.full(horizon, -13.7)]
+
+    def table(problem, a, b):
+        rows = []
+        for agent, path in enumerate((a, b)):
+            rows.append(
+                pd.DataFrame(
+                    {"problem": problem, "planner": "hand", "agent": agent,
+                     "t": np.arange(horizon), "x": path[:, 0], "y": path[:, 1],
+                     "goal_x": path[-1, 0], "goal_y": path[-1, 1], "seconds": 1.0, "rounds": 1}
+                )
+            )  # fmt: skip
+        return pd.concat(rows)
+
+    plans = pd.concat([table("lanes", lane, other), table("meet", lane, head_on)])
+    missing = table("none", lane, other).assign(x=np.nan, y=np.nan, planner="grid")
+    cars = car_plan_table(pd.concat([plans, missing]), "paper")
+    assert set(cars.scenario) == {"lanes", "meet"} and (cars["repeat"] == 0).all()
+    runs = joint_runs(cars, settle_seconds=3.0).set_index("scenario")
+    assert runs.loc["lanes", "clean"] and runs.loc["lanes", "unsettled_cars"] == 0
+    assert not runs.loc["meet", "clean"] and runs.loc["meet", "car_contact_share"] > 0

@@ -14,7 +14,7 @@ from mrdiff.planning import Scenario
 from mrdiff.stats import wilson_interval
 from mrdiff.success import FAILURE_REASONS, SuccessCriterion, joint_success
 
-__all__ = ["PLANNERS", "plan_side_by_side", "judge_plans", "problem_summary"]
+__all__ = ["PLANNERS", "plan_side_by_side", "judge_plans", "problem_summary", "car_plan_table"]
 
 PLANNERS = ("model", "grid")
 
@@ -93,9 +93,22 @@ def judge_plans(
     return pd.DataFrame(rows)
 
 
+def car_plan_table(plans: pd.DataFrame, maze: str) -> pd.DataFrame:
+    """`plan_side_by_side`'s plans that exist as an execution plan table (scenario: the
+    problem, method: the planner, repeat 0)."""
+    found = plans.groupby(["problem", "planner"]).x.transform(lambda x: x.notna().all())
+    return (
+        plans[found.astype(bool)]
+        .rename(columns={"problem": "scenario", "planner": "method"})
+        .assign(repeat=0, maze=maze)
+    )
+
+
 def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
     """Per planner: successes over problems with the 95 % Wilson interval, failures by
-    reason, the median seconds to a successful plan, and the median seconds over all."""
+    reason, the median seconds to a successful plan, the median seconds over all, and,
+    where the verdicts carry the cars' runs (`clean`), the share of clean car runs over all
+    problems (a problem without a plan counts as not clean)."""
     rows = []
     for planner, group in verdicts.groupby("planner", sort=False):
         wins = group[group.success.astype(bool)]
@@ -114,6 +127,12 @@ def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
                 "median_seconds": float(group.seconds.median()),
             }
         )
+        if "clean" in group:
+            clean = int(group.clean.fillna(False).astype(bool).sum())
+            low, high = wilson_interval(clean, len(group))
+            rows[-1] |= {"cars_clean": clean / len(group), "cars_low": low, "cars_high": high}
+            rows[-1] |= {"car_contact_share": float(group.car_contact_share.mean())}
+            rows[-1] |= {"wall_contact_share": float(group.wall_contact_share.mean())}
     return pd.DataFrame(rows)
 
 

@@ -15,10 +15,16 @@ import pandas as pd
 import yaml
 from pydantic import Field
 
-from mrdiff.coordination.compare import judge_plans, plan_side_by_side, problem_summary
+from mrdiff.coordination.compare import (
+    car_plan_table,
+    judge_plans,
+    plan_side_by_side,
+    problem_summary,
+)
 from mrdiff.coordination.grid_planner import GridPlannerConfig
 from mrdiff.coordination.per_robot import ModelPlannerConfig
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.execution import joint_runs
 from mrdiff.maze import load_maze
 from mrdiff.problems import problem_set, split_sets
 from mrdiff.success import SuccessCriterion
@@ -112,7 +118,8 @@ class ProblemTableConfig(EdgeConfig):
     owners=["team:mrdiff"],
     deps=[problem_plans],
     description="Each planner's success on the partition's problems by the strict criterion "
-    "(95 % Wilson interval), failures by reason and the time to a successful plan.",
+    "(95 % Wilson interval), failures by reason, the time to a successful plan, and its "
+    "plans driven by the cars (no contact, every car at rest at its goal 3 s on).",
 )
 def problem_table(
     context: dg.AssetExecutionContext, config: ProblemTableConfig, mlflow: MlflowTracking
@@ -122,12 +129,27 @@ def problem_table(
     criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
 
     def compute(log):
-        verdicts = judge_plans(load_upstream(context, "problem_plans"), maze, criterion)
+        plans = load_upstream(context, "problem_plans")
+        verdicts = judge_plans(plans, maze, criterion)
+        runs = joint_runs(car_plan_table(plans, problem_config.maze))
+        verdicts = verdicts.merge(
+            runs.rename(columns={"scenario": "problem", "method": "planner"}).drop(
+                columns="repeat"
+            ),
+            on=["problem", "planner"],
+            how="left",
+        )
         summary = problem_summary(verdicts).assign(problem_set=context.partition_key)
         flat = {
             f"{r.planner}.{name}": float(getattr(r, name))
             for r in summary.itertuples()
-            for name in ("success", "success_low", "success_high", "median_seconds")
+            for name in (
+                "success",
+                "success_low",
+                "success_high",
+                "median_seconds",
+                "cars_clean",
+            )
         }
         log(0, flat)
         return StageResult(
@@ -141,13 +163,14 @@ def problem_table(
 def summary_markdown(summary: pd.DataFrame) -> str:
     lines = [
         "| planner | success | 95 % interval | pair | wall | dynamics | goal | time "
-        "| median s to success |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| median s to success | cars clean |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary.itertuples():
         lines.append(
             f"| {r.planner} | {r.success:.0%} of {r.problems} | {r.success_low:.0%}-"
             f"{r.success_high:.0%} | {r.failed_pair} | {r.failed_wall} | {r.failed_dynamics} "
-            f"| {r.failed_goal} | {r.failed_time} | {r.median_seconds_to_success:.1f} |"
+            f"| {r.failed_goal} | {r.failed_time} | {r.median_seconds_to_success:.1f} "
+            f"| {r.cars_clean:.0%} |"
         )
     return "\n".join(lines)
