@@ -4,7 +4,8 @@ Positions are in metres. The wall distance is `Maze.sdf` (outer boundary include
 function the clearance guide differentiates. Definitions (the paper's; docs/architecture.md,
 "Metrics"):
 T_agent(i) = #{t : min_{j != i} |p_i(t) - p_j(t)| < rho_agent}, R_agent = 100 mean_i T_agent(i) / H;
-R_obs likewise with sdf(p_i(t)) < rho_obs.
+R_obs likewise with sdf(p_i(t)) < rho_obs. The closest approach of two robots along a step
+(`step_distances`) is what the collision checks and the success criterion read.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ __all__ = [
     "step_ratios",
     "interference",
     "nearest_neighbour_distance",
+    "step_distances",
+    "pair_step_distances",
     "RHO_OBS",
     "RHO_AGENT",
 ]
@@ -109,3 +112,22 @@ def plan_quality(
         "jump_share": float((ratio > jump_ratio).mean()),
         "mean_path_length_m": float(steps.sum(axis=1).mean()),
     }
+
+
+def step_distances(relative: np.ndarray) -> np.ndarray:
+    """[..., H - 1]: the closest approach over each step of relative positions [..., H, 2],
+    the minimum over s in [0, 1] of |r_t + s (r_t+1 - r_t)|, both robots moving on straight
+    lines at constant speed between their states."""
+    start, change = relative[..., :-1, :], np.diff(relative, axis=-2)
+    squared = (change**2).sum(axis=-1)
+    along = -(start * change).sum(axis=-1) / np.where(squared > 0, squared, 1.0)
+    closest = start + np.clip(along, 0.0, 1.0)[..., None] * change
+    return np.linalg.norm(closest, axis=-1)
+
+
+def pair_step_distances(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest approach of every pair over every step of a joint plan [N, H, 2]: pairs
+    [P, 2] with i < j, and their `step_distances` [P, H - 1]."""
+    positions = np.asarray(positions, dtype=float)
+    i, j = np.triu_indices(positions.shape[0], k=1)
+    return np.stack([i, j], axis=1), step_distances(positions[i] - positions[j])

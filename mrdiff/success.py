@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mrdiff.coordination.collisions import pair_step_distances
 from mrdiff.maze import Maze
+from mrdiff.metrics import pair_step_distances
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
 from mrdiff.sim.limits import CarLimits, check_dynamics
 from mrdiff.validity import swept_clearance

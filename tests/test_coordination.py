@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
-from mrdiff.coordination.collisions import joint_conflicts, pair_step_distances
+from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
@@ -18,6 +18,7 @@ from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.guidance.place import place_cost
 from mrdiff.guidance.separation import separation_cost
 from mrdiff.maze import Maze
+from mrdiff.metrics import pair_step_distances
 from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
 from mrdiff.stats import wilson_interval
 

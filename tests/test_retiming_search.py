@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mrdiff.coordination.collisions import step_distances
 from mrdiff.coordination.retiming import (
     RetimingConfig,
     _along,
@@ -14,6 +13,7 @@ from mrdiff.coordination.retiming import (
     _delay_timing,
     _near_steps,
 )
+from mrdiff.metrics import step_distances
 
 
 def reference_timing(grid, arc, blocked, width):

@@ -11,28 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from mrdiff.maze import Maze
-from mrdiff.metrics import RHO_AGENT
+from mrdiff.metrics import RHO_AGENT, pair_step_distances
 
-__all__ = ["step_distances", "pair_step_distances", "joint_conflicts"]
-
-
-def step_distances(relative: np.ndarray) -> np.ndarray:
-    """[..., H - 1]: the closest approach over each step of relative positions [..., H, 2],
-    the minimum over s in [0, 1] of |r_t + s (r_t+1 - r_t)|, both robots moving on straight
-    lines at constant speed between their states."""
-    start, change = relative[..., :-1, :], np.diff(relative, axis=-2)
-    squared = (change**2).sum(axis=-1)
-    along = -(start * change).sum(axis=-1) / np.where(squared > 0, squared, 1.0)
-    closest = start + np.clip(along, 0.0, 1.0)[..., None] * change
-    return np.linalg.norm(closest, axis=-1)
-
-
-def pair_step_distances(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Closest approach of every pair over every step of a joint plan [N, H, 2]: pairs
-    [P, 2] with i < j, and their `step_distances` [P, H - 1]."""
-    positions = np.asarray(positions, dtype=float)
-    i, j = np.triu_indices(positions.shape[0], k=1)
-    return np.stack([i, j], axis=1), step_distances(positions[i] - positions[j])
+__all__ = ["joint_conflicts"]
 
 
 def joint_conflicts(

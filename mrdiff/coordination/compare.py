@@ -10,7 +10,6 @@ from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import JointPlan, ModelPlannerConfig, plan_with_model
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.maze import Maze
-from mrdiff.planning import Scenario
 from mrdiff.stats import wilson_interval
 from mrdiff.success import FAILURE_REASONS, SuccessCriterion, joint_success
 
@@ -21,14 +20,15 @@ PLANNERS = ("model", "grid")
 
 def plan_side_by_side(
     model: TrajectoryDiffusion,
-    problems: list[Scenario],
+    problems: list,
     maze: Maze,
     model_config: ModelPlannerConfig,
     grid_config: GridPlannerConfig,
     *,
     seed: int = 0,
 ) -> pd.DataFrame:
-    """The plans, one row per (problem, planner, agent, t) with x, y, the goal, and the
+    """The plans of problems (scenarios of per-robot problems: their name, starts() and
+    goals()), one row per (problem, planner, agent, t) with x, y, the goal, and the
     joint plan's seconds and rounds; a planner that found no plan has one row per agent at
     t = 0 with x, y NaN. Problem k of the model planner draws its noise from (seed, k)."""
     rows = []
