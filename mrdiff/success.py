@@ -24,7 +24,13 @@ from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
 from mrdiff.sim.limits import CarLimits, check_dynamics
 from mrdiff.validity import swept_clearance
 
-__all__ = ["FAILURE_REASONS", "SuccessCriterion", "joint_success", "failure_reason"]
+__all__ = [
+    "FAILURE_REASONS",
+    "SuccessCriterion",
+    "joint_success",
+    "robot_checks",
+    "failure_reason",
+]
 
 FAILURE_REASONS = ("pair", "wall", "dynamics", "goal", "time")
 
@@ -59,6 +65,26 @@ class SuccessCriterion:
             )
 
 
+def robot_checks(
+    positions: np.ndarray, maze: Maze, criterion: SuccessCriterion
+) -> dict[str, np.ndarray]:
+    """Each robot's own part of the criterion, of positions [N, H, 2]: its least wall
+    clearance over every swept step ("clearance_m" [N]), whether that keeps its body off the
+    walls ("wall_safe" [N]) and whether it keeps the car's limits ("within_limits" [N])."""
+    clearance = swept_clearance(maze, positions)
+    dynamics = check_dynamics(
+        positions,
+        criterion.control_period,
+        criterion.limits,
+        criterion.limits_tolerance,
+    )
+    return {
+        "clearance_m": clearance,
+        "wall_safe": clearance >= criterion.radius,
+        "within_limits": np.asarray(dynamics["within_limits"], dtype=bool),
+    }
+
+
 def joint_success(
     positions: np.ndarray,
     goals: np.ndarray,
@@ -88,18 +114,12 @@ def joint_success(
         min_pair = float(distances.min())
     else:
         min_pair = float("inf")
-    clearance = swept_clearance(maze, positions)
-    dynamics = check_dynamics(
-        positions,
-        criterion.control_period,
-        criterion.limits,
-        criterion.limits_tolerance,
-    )
+    robots = robot_checks(positions, maze, criterion)
     goal_error = np.linalg.norm(positions[:, -1] - goals, axis=-1)
     flags = {
         "pair_ok": min_pair >= criterion.separation,
-        "wall_ok": bool((clearance >= criterion.radius).all()),
-        "dynamics_ok": bool(dynamics["within_limits"].all()),
+        "wall_ok": bool(robots["wall_safe"].all()),
+        "dynamics_ok": bool(robots["within_limits"].all()),
         "goal_ok": bool((goal_error <= criterion.goal_tolerance).all()),
         "time_ok": seconds is None or seconds <= criterion.time_limit,
     }
@@ -108,9 +128,9 @@ def joint_success(
         "failure": failure_reason(flags),
         **flags,
         "min_pair_distance_m": min_pair,
-        "min_wall_clearance_m": float(clearance.min()),
-        "wall_unsafe_robots": int((clearance < criterion.radius).sum()),
-        "over_limit_robots": int((~dynamics["within_limits"]).sum()),
+        "min_wall_clearance_m": float(robots["clearance_m"].min()),
+        "wall_unsafe_robots": int((~robots["wall_safe"]).sum()),
+        "over_limit_robots": int((~robots["within_limits"]).sum()),
         "max_goal_error_m": float(goal_error.max()),
     }
 

@@ -29,9 +29,8 @@ from mrdiff.guidance.guide import Guide
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze
 from mrdiff.safe_sampling import WallSafetyConfig
-from mrdiff.sim.limits import check_dynamics
-from mrdiff.success import SuccessCriterion, joint_success
-from mrdiff.validity import plan_validity, swept_clearance
+from mrdiff.success import SuccessCriterion, joint_success, robot_checks
+from mrdiff.validity import plan_validity
 
 __all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]
 
@@ -111,11 +110,9 @@ def robots_at_fault(
 ) -> list[int]:
     """Robots whose path must change: left without a timing, wall-unsafe, or over the
     car's limits."""
-    unsafe = swept_clearance(maze, positions) < criterion.radius
-    over = ~check_dynamics(
-        positions, criterion.control_period, criterion.limits, criterion.limits_tolerance
-    )["within_limits"]
-    return sorted(set(unresolved) | set(np.flatnonzero(unsafe | over).tolist()))
+    robots = robot_checks(positions, maze, criterion)
+    fails = ~(robots["wall_safe"] & robots["within_limits"])
+    return sorted(set(unresolved) | set(np.flatnonzero(fails).tolist()))
 
 
 def _others_places(starts: np.ndarray, goals: np.ndarray, robots: np.ndarray) -> np.ndarray:
