@@ -7,11 +7,11 @@ import pytest
 
 from mrdiff.coordination.retiming import (
     RetimingConfig,
-    _along,
-    _arc,
     _cheapest_timing,
     _delay_timing,
     _near_steps,
+    arc_lengths,
+    points_along,
 )
 from mrdiff.metrics import step_distances
 
@@ -93,11 +93,11 @@ def test_the_delay_search_takes_the_smallest_delay_that_keeps_apart(seed):
         y = np.clip((np.arange(horizon) - t0) * 0.3 - 3.0, -3.0, 3.0)
         fixed.append(np.stack([np.full(horizon, x), y], axis=1))
     fixed = np.array(fixed)
-    arc = _arc(path)
+    arc = arc_lengths(path)
     length, want = arc[-1], None
     for delay in range(horizon - 1 - int(np.ceil(length / config.max_step)) + 1):
         fraction = np.clip((np.arange(horizon) - delay) / (horizon - 1 - delay), 0.0, 1.0)
-        candidate = _along(path, arc, fraction * length)
+        candidate = points_along(path, arc, fraction * length)
         if step_distances(fixed - candidate).min() >= config.separation:
             want = candidate
             break

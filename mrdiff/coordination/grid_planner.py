@@ -27,7 +27,12 @@ import pymapf
 from mrdiff.coordination.accel_timing import turn_speed_cap
 from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
 from mrdiff.coordination.per_robot import JointPlan
-from mrdiff.coordination.retiming import RetimingConfig, retime_robots
+from mrdiff.coordination.retiming import (
+    RetimingConfig,
+    arc_lengths,
+    points_along,
+    retime_robots,
+)
 from mrdiff.maze import Maze
 from mrdiff.sim.car import ROBOT_RADIUS
 from mrdiff.success import SuccessCriterion, joint_success
@@ -127,12 +132,11 @@ def _chaikin(path: np.ndarray, passes: int) -> np.ndarray:
 def _timed_along(waypoints: np.ndarray, smoothed: np.ndarray, horizon: int) -> np.ndarray:
     """[H, 2]: the smoothed path driven so that the share of it covered at each state is the
     share of the raw waypoints' [T + 3, 2] arc covered at their even timing."""
-    raw = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1))])
+    raw = arc_lengths(waypoints)
     ticks = np.linspace(0, horizon - 1, len(waypoints))
     covered = np.interp(np.arange(horizon), ticks, raw) / max(raw[-1], 1e-12)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(smoothed, axis=0), axis=1))])
-    s = covered * arc[-1]
-    return np.stack([np.interp(s, arc, smoothed[:, 0]), np.interp(s, arc, smoothed[:, 1])], -1)
+    arc = arc_lengths(smoothed)
+    return points_along(smoothed, arc, covered * arc[-1])
 
 
 def plan_on_grid(
@@ -162,6 +166,26 @@ def plan_on_grid(
         seconds = time.perf_counter() - begin
         verdict = {"success": False, "failure": "time", "seconds": seconds}
         return JointPlan(positions=None, seconds=seconds, rounds=1, verdict=verdict)
+    if config.timing == "order":
+        plans = _driven_in_order(solution, starts, goals, centres, horizon, config)
+    else:
+        plans = _on_grid_clock(solution, starts, goals, centres, horizon, config)
+        if config.timing == "accel":
+            plans, _ = retime_robots(plans, config.retiming)
+    seconds = time.perf_counter() - begin
+    verdict = joint_success(plans, goals, maze, seconds=seconds, criterion=config.criterion)
+    return JointPlan(positions=plans, seconds=seconds, rounds=1, verdict=verdict)
+
+
+def _waypoints(cells: list, start, goal, centres) -> np.ndarray:
+    """Start, the distinct cells' centres in order, goal: [K + 2, 2]."""
+    distinct = [cells[0]] + [c for a, c in zip(cells, cells[1:], strict=False) if c != a]
+    return np.concatenate([start[None], [centres[r, c] for r, c in distinct], goal[None]])
+
+
+def _on_grid_clock(solution, starts, goals, centres, horizon, config) -> np.ndarray:
+    """[N, H, 2]: each robot's (smoothed) path at the grid plan's clock, one grid step every
+    (H - 1) / (T + 2) states for a makespan of T."""
     makespan = solution.makespan
     plans = np.empty((len(starts), horizon, 2))
     for i in range(len(starts)):
@@ -175,45 +199,32 @@ def plan_on_grid(
             moving = np.r_[True, np.linalg.norm(np.diff(waypoints, axis=0), axis=1) > 0]
             smoothed = _chaikin(waypoints[moving], config.smoothing)
             plans[i] = _timed_along(waypoints, smoothed, horizon)
-    if config.timing == "accel":
-        plans, _ = retime_robots(plans, config.retiming)
-    elif config.timing == "order":
-        plans = _driven_in_order(solution, starts, goals, centres, horizon, config)
-
-    seconds = time.perf_counter() - begin
-    verdict = joint_success(plans, goals, maze, seconds=seconds, criterion=config.criterion)
-    return JointPlan(positions=plans, seconds=seconds, rounds=1, verdict=verdict)
-
-
-def _waypoints(cells: list, start, goal, centres) -> np.ndarray:
-    """Start, the distinct cells' centres in order, goal: [K + 2, 2]."""
-    distinct = [cells[0]] + [c for a, c in zip(cells, cells[1:], strict=False) if c != a]
-    return np.concatenate([start[None], [centres[r, c] for r, c in distinct], goal[None]])
+    return plans
 
 
 def _driven_in_order(solution, starts, goals, centres, horizon, config) -> np.ndarray:
     """[N, H, 2]: each robot on its smoothed path, driven in the grid plan's order of visits."""
-    limits, dt = config.retiming.limits, config.retiming.control_period
-    accel = config.retiming.limit_share * min(limits.braking, limits.accel_from_rest)
+    dt = config.retiming.control_period
     quantum = 0.02
+    top = int(config.retiming.limits.top_speed * dt / quantum)
+    lateral = config.retiming.planned_lateral * dt**2
     cells = [list(solution.paths[f"r{i}"]) for i in range(len(starts))]
     paths, arcs, caps = [], [], []
     for i, robot_cells in enumerate(cells):
         waypoints = _waypoints(robot_cells, starts[i], goals[i], centres)
         path = _chaikin(waypoints, config.smoothing)
-        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
-        raw = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1))]
+        arc, raw = arc_lengths(path), arc_lengths(waypoints)
         arcs.append(raw / max(raw[-1], 1e-12) * arc[-1])  # each waypoint's share of the way
         along = np.arange(0.0, arc[-1] + quantum, quantum)
-        top = int(limits.top_speed * dt / quantum)
-        lateral = config.retiming.limit_share * limits.lateral * dt**2
         cap = turn_speed_cap(path, arc, along, quantum, top, lateral) * quantum / dt
         caps.append(np.stack([along, np.maximum(cap, quantum / dt)]))
         paths.append((path, arc))
-    s = drive_in_order(arcs, caps, visit_dependencies(cells), horizon=horizon, accel=accel, dt=dt)
-    return np.stack(
-        [
-            np.stack([np.interp(s[i], arc, path[:, 0]), np.interp(s[i], arc, path[:, 1])], -1)
-            for i, (path, arc) in enumerate(paths)
-        ]
+    s = drive_in_order(
+        arcs,
+        caps,
+        visit_dependencies(cells),
+        horizon=horizon,
+        accel=config.retiming.planned_accel,
+        dt=dt,
     )
+    return np.stack([points_along(path, arc, s[i]) for i, (path, arc) in enumerate(paths)])

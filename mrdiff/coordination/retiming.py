@@ -36,7 +36,15 @@ from mrdiff.metrics import step_distances
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.limits import CarLimits
 
-__all__ = ["RetimingConfig", "RetimingKind", "retime", "retime_robots", "path_order"]
+__all__ = [
+    "RetimingConfig",
+    "RetimingKind",
+    "retime",
+    "retime_robots",
+    "path_order",
+    "arc_lengths",
+    "points_along",
+]
 
 RetimingKind = Literal["delay", "profile", "accel"]
 SMOOTHING_PASSES = 16
@@ -78,6 +86,17 @@ class RetimingConfig:
     stop_at_goal: bool = True
     """The accel kind arrives at rest (the last step no longer than one speed quantum)."""
 
+    @property
+    def planned_accel(self) -> float:
+        """The acceleration (m/s^2) the accel kind plans to: limit_share of the lesser of the
+        car's braking and acceleration from rest."""
+        return self.limit_share * min(self.limits.braking, self.limits.accel_from_rest)
+
+    @property
+    def planned_lateral(self) -> float:
+        """The lateral acceleration (m/s^2) the accel kind plans to."""
+        return self.limit_share * self.limits.lateral
+
     def __post_init__(self) -> None:
         if self.kind not in get_args(RetimingKind):
             raise ValueError(
@@ -111,11 +130,12 @@ def path_order(positions: np.ndarray) -> np.ndarray:
     return np.argsort(lengths, kind="stable")
 
 
-def _arc(path: np.ndarray) -> np.ndarray:
+def arc_lengths(path: np.ndarray) -> np.ndarray:
+    """[H]: the arc length of each point of the polyline path [H, 2] from its first."""
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=-1))])
 
 
-def _along(path: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
+def points_along(path: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths s [...] along the polyline path [H, 2]."""
     return np.stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])], axis=-1)
 
@@ -130,7 +150,7 @@ def _apart(candidates: np.ndarray, fixed: np.ndarray, separation: float) -> np.n
 
 
 def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
-    horizon, arc = len(path), _arc(path)
+    horizon, arc = len(path), arc_lengths(path)
     length = arc[-1]
     latest = horizon - 1 - int(np.ceil(length / config.max_step))
     t, begin, size = np.arange(horizon), 0, 1
@@ -139,7 +159,7 @@ def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     while begin <= latest:
         delay = np.arange(begin, min(begin + size, latest + 1))[:, None]
         fraction = np.clip((t[None] - delay) / (horizon - 1 - delay), 0.0, 1.0)
-        candidates = _along(path, arc, fraction * length)  # [D, H, 2]
+        candidates = points_along(path, arc, fraction * length)  # [D, H, 2]
         apart = np.flatnonzero(_apart(candidates, fixed, config.separation))
         if len(apart):
             return candidates[apart[0]]
@@ -175,12 +195,12 @@ def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndar
 def _profile_timing(
     path: np.ndarray, fixed: np.ndarray, config: RetimingConfig
 ) -> np.ndarray | None:
-    horizon, arc = len(path), _arc(path)
+    horizon, arc = len(path), arc_lengths(path)
     length = arc[-1]
     largest = min(config.max_step, config.max_speedup * length / (horizon - 1))
     resolution = min(config.resolution, largest / GRID_STEPS)
     grid = np.append(np.arange(0.0, length, resolution), length)
-    points = _along(path, arc, grid)  # [M, 2]
+    points = points_along(path, arc, grid)  # [M, 2]
     blocked = np.zeros((horizon, len(grid)), dtype=bool)
     if len(fixed):
         near = _near_steps(points, fixed, config.separation + config.margin)
@@ -194,27 +214,24 @@ def _profile_timing(
     # length over time evens them (it stays monotone and within max_step), as long as the
     # exact step-wise check still passes.
     for passes in (SMOOTHING_PASSES, SMOOTHING_PASSES // 4, 0):
-        candidate = _along(path, arc, _smoothed(grid[index], passes))
+        candidate = points_along(path, arc, _smoothed(grid[index], passes))
         if _apart(candidate, fixed, config.separation):
             return candidate
     return None
 
 
 def _accel_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
-    arc = _arc(path)
+    arc = arc_lengths(path)
     length, dt = arc[-1], config.control_period
-    accel = config.limit_share * min(config.limits.braking, config.limits.accel_from_rest)
-    quantum = accel * dt**2
+    quantum = config.planned_accel * dt**2
     points = max(1, int(np.ceil(length / quantum)))
     quantum = length / points if length > 0 else quantum
     grid = np.arange(points + 1) * quantum
     top = int(np.floor(config.limits.top_speed * dt / quantum + 1e-9))
-    cap = turn_speed_cap(
-        path, arc, grid, quantum, top, config.limit_share * config.limits.lateral * dt**2
-    )
+    cap = turn_speed_cap(path, arc, grid, quantum, top, config.planned_lateral * dt**2)
     lag = (grid[None] - arc[:, None]) ** 2  # [H, M + 1]
     if len(fixed):
-        near = _near_steps(_along(path, arc, grid), fixed, config.separation + config.margin)
+        near = _near_steps(points_along(path, arc, grid), fixed, config.separation + config.margin)
         lag[:-1][near] = np.inf
         lag[1:][near] = np.inf
     if length == 0:
@@ -222,7 +239,7 @@ def _accel_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     index = accel_timing_index(lag, cap, stop_at_goal=config.stop_at_goal)
     if index is None:
         return None
-    candidate = _along(path, arc, grid[index])
+    candidate = points_along(path, arc, grid[index])
     return candidate if _apart(candidate, fixed, config.separation) else None
 
 
