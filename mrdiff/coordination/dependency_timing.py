@@ -69,15 +69,16 @@ def drive_in_order(
             for j, m, k in needs[i]:
                 if not reached[j][min(m, len(arcs[j]) - 1)]:
                     stop = min(stop, arcs[i][k - 1])
-            cap = float(np.interp(s[i], caps[i][0], caps[i][1]))
-            speed = min(v[i] + accel * dt, cap)
-            # The largest speed from which the robot still brakes to rest before `stop`.
             room = stop - s[i]
-            brake = accel * dt * (-1 + np.sqrt(max(1 + 8 * max(room, 0) / (accel * dt**2), 0))) / 2
-            speed = max(min(speed, brake, room / dt), 0.0)
-            speed = max(speed, v[i] - accel * dt) if room > 0 else 0.0
-            s[i] = min(s[i] + speed * dt, stop if room > 0 else s[i])
-            v[i] = speed if room > 0 else 0.0
+            if room <= 0:
+                v[i] = 0.0
+                continue
+            cap = float(np.interp(s[i], caps[i][0], caps[i][1]))
+            # The largest speed from which the robot still brakes to rest before `stop`.
+            brake = accel * dt * (np.sqrt(1 + 8 * room / (accel * dt**2)) - 1) / 2
+            speed = min(v[i] + accel * dt, cap, brake, room / dt)
+            v[i] = max(speed, v[i] - accel * dt, 0.0)
+            s[i] = min(s[i] + v[i] * dt, stop)
         out[:, t] = s
     return out
 
