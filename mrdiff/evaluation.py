@@ -69,10 +69,13 @@ def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
 
 
 def _strict(positions, goals, maze, seconds: float) -> dict:
+    """The criterion's verdict as metric_table columns: its success as strict_success, less
+    the per-reason flags (failure names the first) and the closest pair (joint_conflicts'
+    min_step_separation_m is the same number)."""
     verdict = joint_success(positions, goals, maze, seconds=seconds)
-    flags = {f"{reason}_ok" for reason in FAILURE_REASONS}
-    renamed = {"success": "strict_success", "min_pair_distance_m": "min_pair_step_m"}
-    return {renamed.get(k, k): v for k, v in verdict.items() if k not in flags}
+    left_out = {f"{reason}_ok" for reason in FAILURE_REASONS} | {"min_pair_distance_m"}
+    renamed = {"success": "strict_success"}
+    return {renamed.get(k, k): v for k, v in verdict.items() if k not in left_out}
 
 
 def success_rates(metrics: pd.DataFrame, *, confidence: float = 0.95) -> pd.DataFrame:
