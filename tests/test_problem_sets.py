@@ -14,6 +14,8 @@ from mrdiff.coordination.grid_planner import (
     GridPlannerConfig,
     free_cells,
     plan_on_grid,
+    shortcut_path,
+    waypoint_arcs,
 )
 from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, plan_with_model
 from mrdiff.coordination.retiming import RetimingConfig
@@ -24,7 +26,7 @@ from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze, load_maze
 from mrdiff.problems import ProblemError, ProblemSetConfig, problem_set, split_sets
 from mrdiff.success import joint_success
-from mrdiff.validity import body_route_length
+from mrdiff.validity import body_route_length, segment_clearance
 
 OPEN = Maze.from_yaml_text("name: open\narena: [-6, -6, 6, 6]\nwalls: []\n")
 
@@ -116,6 +118,38 @@ def test_the_grid_planner_swaps_two_robots_and_names_a_bad_solver():
     assert result.verdict["pair_ok"] and result.verdict["wall_ok"]
     with pytest.raises(GridPlanError, match="solver must be one of"):
         GridPlannerConfig(solver="astar")
+
+
+def test_shortcuts_pull_a_staircase_straight_only_as_far_as_they_may_stray():
+    # A 45-degree staircase of 0.75 m cells: its corners lie 0.75 / sqrt 2 = 0.53 m off the
+    # diagonal from its first to its last point; the line from its first to cell (3, 2)
+    # passes cell (1, 0) at 2 / sqrt 13 cells = 0.42 m and cell (1, 1) at 0.21 m.
+    stairs = np.array([[0, 0], [1, 0], [1, 1], [2, 1], [2, 2], [3, 2], [3, 3]]) * 0.75 - 2.0
+    straight = shortcut_path(stairs, OPEN, 0.404, stray=0.54)
+    np.testing.assert_allclose(straight, stairs[[0, -1]])
+    np.testing.assert_allclose(shortcut_path(stairs, OPEN, 0.404, stray=0.52), stairs[[0, 5, 6]])
+    assert len(shortcut_path(stairs, OPEN, 0.404, stray=0.1)) == len(stairs)
+    # A wall across the diagonal: no segment through it is taken, however far it may stray.
+    walled = Maze.from_yaml_text(
+        "name: w\narena: [-6, -6, 6, 6]\nwalls: [[-0.7, -0.1, -0.5, 0.1]]\n"
+    )
+    pulled = shortcut_path(stairs, walled, 0.404, stray=10.0)
+    assert 2 < len(pulled) < len(stairs)
+    assert segment_clearance(walled, pulled[:-1], pulled[1:]).min() >= 0.404
+
+
+def test_each_waypoint_sits_where_the_smoothed_path_passes_it():
+    # An L: (0, 0) -> (2, 0) -> (2, 2), its corner cut to (1.5, 0) -> (2, 0.5).
+    waypoints = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    path = np.array([[0.0, 0.0], [1.5, 0.0], [2.0, 0.5], [2.0, 2.0]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    arcs = waypoint_arcs(path, arc, waypoints)
+    # The corner's nearest point is the cut's midpoint (1.75, 0.25): 1.5 + sqrt(0.125).
+    np.testing.assert_allclose(arcs, [0.0, 1.5 + np.sqrt(0.125), arc[-1]])
+    # A path that comes back by its start: the return is not mistaken for the first pass.
+    back = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    back_arc = np.array([0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(waypoint_arcs(back, back_arc, back), [0.0, 1.0, 2.0, 3.0])
 
 
 def test_the_model_planner_returns_a_judged_plan_from_each_start_to_its_goal():

@@ -11,6 +11,7 @@ ratio of the planners' median seconds over the problems both planned.
 
     MRDIFF_HOME=.mrdiff python -m benchmarks.studies.per_robot_problems --split validation \
         --count 4 --sets random8 swap8
+    python -m benchmarks.studies.per_robot_problems --split validation --planners grid
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from mrdiff.stats import wilson_interval
 from mrdiff.success import SuccessCriterion
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
+HORIZON = 176  # the paper profile's, when the diffusion model is not loaded
 
 
 def summary(name: str, planner: str, results: list) -> dict:
@@ -58,6 +60,9 @@ def main() -> None:
     )
     parser.add_argument("--count", type=int, help="the first COUNT problems of each set")
     parser.add_argument("--time-limit", type=float, default=60.0)
+    parser.add_argument(
+        "--planners", nargs="+", default=["model", "grid"], choices=["model", "grid"]
+    )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
     args = parser.parse_args()
     import torch
@@ -65,7 +70,8 @@ def main() -> None:
     from mrdiff.diffusion.model import from_checkpoint
 
     torch.set_num_threads(2)
-    model = from_checkpoint(stored("diffusion_checkpoint"))
+    model = from_checkpoint(stored("diffusion_checkpoint")) if "model" in args.planners else None
+    horizon = model.horizon if model else HORIZON
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
@@ -77,15 +83,21 @@ def main() -> None:
         if args.sets and config.name not in args.sets:
             continue
         problems = problem_set(config, maze)[: args.count]
-        ours, grid = [], []
+        results = {planner: [] for planner in args.planners}
         begin = time.perf_counter()
         for index, problem in enumerate(problems):
             starts, goals = problem.starts(), problem.goals()
-            ours.append(plan_with_model(model, starts, goals, maze, model_config, seed=index))
-            grid.append(plan_on_grid(starts, goals, maze, model.horizon, grid_config))
-        ratio = np.median([a.seconds for a in ours]) / np.median([b.seconds for b in grid])
-        for planner, results in (("model", ours), ("grid", grid)):
-            row = {**summary(config.name, planner, results), "model_over_grid_time": ratio}
+            if model is not None:
+                plan = plan_with_model(model, starts, goals, maze, model_config, seed=index)
+                results["model"].append(plan)
+            if "grid" in results:
+                results["grid"].append(plan_on_grid(starts, goals, maze, horizon, grid_config))
+        ratio = None
+        if len(results) == 2:
+            median = {k: np.median([r.seconds for r in v]) for k, v in results.items()}
+            ratio = median["model"] / median["grid"]
+        for planner, planned in results.items():
+            row = {**summary(config.name, planner, planned), "model_over_grid_time": ratio}
             rows.append(row)
             print(json.dumps(row), flush=True)
         print(f"  ({time.perf_counter() - begin:.0f} s for the set)", flush=True)

@@ -34,8 +34,10 @@ from mrdiff.coordination.retiming import (
     retime_robots,
 )
 from mrdiff.maze import Maze
+from mrdiff.metrics import pair_step_distances
 from mrdiff.sim.car import ROBOT_RADIUS
 from mrdiff.success import SuccessCriterion, joint_success
+from mrdiff.validity import segment_clearance
 
 __all__ = ["GridPlannerConfig", "GridPlanError", "plan_on_grid", "free_cells"]
 
@@ -60,7 +62,18 @@ class GridPlannerConfig:
     """Clearance a free cell's centre keeps beyond the body radius (m): room for smoothing."""
     diagonals: bool = False
     """8-connected moves instead of 4-connected."""
-    smoothing: int = 0
+    shortcut: float | None = 0.55
+    """Largest distance (m) a shortcut may stray from the robot's own cell-centre path: each
+    run of waypoints that a straight segment can replace, the segment keeping the body plus
+    `margin` off the walls and within this distance of the cells, is replaced (any-angle
+    string pulling). A shortcut leaves the cells the grid plan kept apart: the robots of a
+    pair that then comes closer than the separation drive their unshortened paths, then
+    their unsmoothed ones, round after round, until no such pair is left. None: no
+    shortcuts."""
+    smoothing: int = 3
+    corner_reach: float | None = 0.3
+    """Each corner-cutting pass cuts at most this far (m) from a corner, else a quarter of
+    each leg."""
     """Corner-cutting passes over each path: faster corners, but a cut corner also cuts the
     side-steps a grid plan makes to let another robot by."""
     timing: str = "order"
@@ -84,6 +97,8 @@ class GridPlannerConfig:
             )
         if self.timing not in TIMINGS:
             raise GridPlanError(f"timing must be one of {TIMINGS}, got {self.timing!r}")
+        if self.shortcut is not None and not self.shortcut >= 0:
+            raise GridPlanError(f"shortcut must be None or >= 0 m, got {self.shortcut}")
         if not self.cell > 0 or not self.margin >= 0 or self.smoothing < 0:
             raise GridPlanError(
                 f"need cell > 0, margin >= 0 and smoothing >= 0, got {self.cell}, "
@@ -118,15 +133,92 @@ def _assign(points: np.ndarray, free: np.ndarray, centres: np.ndarray, what: str
     return out
 
 
-def _chaikin(path: np.ndarray, passes: int) -> np.ndarray:
-    """path [K, 2] with its corners cut `passes` times (the ends kept)."""
+def _chaikin(path: np.ndarray, passes: int, reach: float | None = None) -> np.ndarray:
+    """path [K, 2] with its corners cut `passes` times (the ends kept): each corner replaced by
+    the points a quarter of the way along its two legs, or at most `reach` (m) from it."""
     for _ in range(passes):
         if len(path) < 3:
             break
         a, b = path[:-1], path[1:]
-        cut = np.stack([0.75 * a + 0.25 * b, 0.25 * a + 0.75 * b], axis=1).reshape(-1, 2)
+        length = np.linalg.norm(b - a, axis=-1, keepdims=True)
+        share = 0.25 if reach is None else np.minimum(0.25, reach / np.maximum(length, 1e-12))
+        near_a, near_b = a + share * (b - a), b - share * (b - a)
+        cut = np.stack([near_a, near_b], axis=1).reshape(-1, 2)
         path = np.concatenate([path[:1], cut[1:-1], path[-1:]])
     return path
+
+
+def _densified(path: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline path [K, 2] with points added so that no segment is longer than
+    `spacing`: the turn speed caps look half a segment around each point."""
+    step = np.linalg.norm(np.diff(path, axis=0), axis=-1)
+    pieces = [path[:1]]
+    for a, b, length in zip(path[:-1], path[1:], step, strict=True):
+        n = max(1, int(np.ceil(length / spacing)))
+        pieces.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
+    return np.concatenate(pieces)
+
+
+def _point_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """[P]: the distance of each point [P, 2] to the polyline path [K, 2]."""
+    if len(path) < 2:
+        return np.linalg.norm(points - path[0], axis=-1)
+    start, d = path[:-1], np.diff(path, axis=0)
+    length2 = np.maximum((d**2).sum(axis=-1), 1e-18)
+    u = np.clip(((points[:, None] - start) * d).sum(axis=-1) / length2, 0.0, 1.0)
+    return np.linalg.norm(start + u[..., None] * d - points[:, None], axis=-1).min(axis=1)
+
+
+def _stray(a: np.ndarray, b: np.ndarray, path: np.ndarray, spacing: float = 0.05) -> float:
+    """The Hausdorff distance between the segment a -> b and the polyline path [K, 2]: how
+    far either strays from the other (a polyline's farthest point from a segment is one of
+    its vertices, distance to a segment being convex along each of its pieces)."""
+    n = max(2, int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1)
+    points = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+    there = _point_to_polyline(points, path).max()
+    back = _point_to_polyline(path, np.stack([a, b])).max()
+    return float(max(there, back))
+
+
+def shortcut_path(waypoints: np.ndarray, maze: Maze, clearance: float, stray: float) -> np.ndarray:
+    """The waypoints [K, 2] with every run replaced by one straight segment where that
+    segment keeps `clearance` from every wall (exact) and strays at most `stray` from the
+    waypoints it replaces; from each kept waypoint, the farthest such one is next."""
+    keep, i = [0], 0
+    while i < len(waypoints) - 1:
+        later = np.arange(i + 1, len(waypoints))
+        clear = segment_clearance(maze, waypoints[i], waypoints[later]) >= clearance
+        j = i + 1
+        for k in later[::-1]:
+            if (
+                clear[k - i - 1]
+                and _stray(waypoints[i], waypoints[k], waypoints[i : k + 1]) <= stray
+            ):
+                j = int(k)
+                break
+        keep.append(j)
+        i = j
+    return waypoints[keep]
+
+
+def waypoint_arcs(path: np.ndarray, arc: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
+    """[K]: the arc length along the smoothed path [H, 2] (arc lengths arc [H]) nearest each
+    of its raw waypoints [K, 2], in order. Waypoint k is looked for no further along than the
+    last one's plus the raw way between them: smoothing only shortens, and a path that
+    comes back by a cell it left is not mistaken for its later pass."""
+    a, d = path[:-1], np.diff(path, axis=0)
+    length2 = np.maximum((d**2).sum(axis=-1), 1e-18)
+    raw = np.linalg.norm(np.diff(waypoints, axis=0), axis=-1)
+    out = np.zeros(len(waypoints))
+    out[-1] = arc[-1]
+    for k in range(1, len(waypoints) - 1):
+        u = np.clip(((waypoints[k] - a) * d).sum(axis=-1) / length2, 0.0, 1.0)
+        along = arc[:-1] + u * np.sqrt(length2)
+        near = np.linalg.norm(a + u[:, None] * d - waypoints[k], axis=-1)
+        window = (along >= out[k - 1] - 1e-9) & (along <= out[k - 1] + raw[k - 1] + 1e-9)
+        near[~window] = np.inf
+        out[k] = along[np.argmin(near)] if np.isfinite(near).any() else out[k - 1]
+    return np.minimum(np.maximum.accumulate(out), arc[-1])
 
 
 def _timed_along(waypoints: np.ndarray, smoothed: np.ndarray, horizon: int) -> np.ndarray:
@@ -166,15 +258,34 @@ def plan_on_grid(
         seconds = time.perf_counter() - begin
         verdict = {"success": False, "failure": "time", "seconds": seconds}
         return JointPlan(positions=None, seconds=seconds, rounds=1, verdict=verdict)
+    rounds = 1
     if config.timing == "order":
-        plans = _driven_in_order(solution, starts, goals, centres, horizon, config)
+        # Each robot's path, from the most direct to the grid plan's own: shortcut and
+        # smoothed, smoothed, the cell centres.
+        level = np.full(len(starts), 0 if config.shortcut is not None else 1)
+        while True:
+            plans = _driven_in_order(solution, starts, goals, centres, maze, horizon, config, level)
+            close = _robots_too_close(plans, config.criterion.separation) & (level < 2)
+            if not close.any():
+                break
+            level[close] += 1
+            rounds += 1
     else:
         plans = _on_grid_clock(solution, starts, goals, centres, horizon, config)
         if config.timing == "accel":
             plans, _ = retime_robots(plans, config.retiming)
     seconds = time.perf_counter() - begin
     verdict = joint_success(plans, goals, maze, seconds=seconds, criterion=config.criterion)
-    return JointPlan(positions=plans, seconds=seconds, rounds=1, verdict=verdict)
+    return JointPlan(positions=plans, seconds=seconds, rounds=rounds, verdict=verdict)
+
+
+def _robots_too_close(plans: np.ndarray, separation: float) -> np.ndarray:
+    """bool [N]: the robots of every pair closer than `separation` at a state or a step."""
+    close = np.zeros(len(plans), dtype=bool)
+    if len(plans) >= 2:
+        pairs, distances = pair_step_distances(plans)
+        close[pairs[(distances < separation).any(axis=1)].ravel()] = True
+    return close
 
 
 def _waypoints(cells: list, start, goal, centres) -> np.ndarray:
@@ -202,8 +313,11 @@ def _on_grid_clock(solution, starts, goals, centres, horizon, config) -> np.ndar
     return plans
 
 
-def _driven_in_order(solution, starts, goals, centres, horizon, config) -> np.ndarray:
-    """[N, H, 2]: each robot on its smoothed path, driven in the grid plan's order of visits."""
+def _driven_in_order(
+    solution, starts, goals, centres, maze, horizon, config, level: np.ndarray
+) -> np.ndarray:
+    """[N, H, 2]: each robot on its path at its level [N] (0: shortcut and smoothed, 1:
+    smoothed, 2: the cell centres), driven in the grid plan's order of visits."""
     dt = config.retiming.control_period
     quantum = 0.02
     top = int(config.retiming.limits.top_speed * dt / quantum)
@@ -212,9 +326,15 @@ def _driven_in_order(solution, starts, goals, centres, horizon, config) -> np.nd
     paths, arcs, caps = [], [], []
     for i, robot_cells in enumerate(cells):
         waypoints = _waypoints(robot_cells, starts[i], goals[i], centres)
-        path = _chaikin(waypoints, config.smoothing)
-        arc, raw = arc_lengths(path), arc_lengths(waypoints)
-        arcs.append(raw / max(raw[-1], 1e-12) * arc[-1])  # each waypoint's share of the way
+        path = waypoints
+        if level[i] == 0:
+            clearance = ROBOT_RADIUS + config.margin
+            path = shortcut_path(waypoints, maze, clearance, config.shortcut)
+        if level[i] < 2:
+            path = _chaikin(path, config.smoothing, config.corner_reach)
+        path = _densified(path, 0.1)
+        arc = arc_lengths(path)
+        arcs.append(waypoint_arcs(path, arc, waypoints))
         along = np.arange(0.0, arc[-1] + quantum, quantum)
         cap = turn_speed_cap(path, arc, along, quantum, top, lateral) * quantum / dt
         caps.append(np.stack([along, np.maximum(cap, quantum / dt)]))
