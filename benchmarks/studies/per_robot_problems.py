@@ -61,6 +61,9 @@ def main() -> None:
     parser.add_argument("--count", type=int, help="the first COUNT problems of each set")
     parser.add_argument("--time-limit", type=float, default=60.0)
     parser.add_argument(
+        "--sampling-steps", type=int, help="the model planner's DDPM steps (default: all)"
+    )
+    parser.add_argument(
         "--planners", nargs="+", default=["model", "grid"], choices=["model", "grid"]
     )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
@@ -75,7 +78,7 @@ def main() -> None:
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
-    model_config = ModelPlannerConfig(criterion=criterion)
+    model_config = ModelPlannerConfig(criterion=criterion, sampling_steps=args.sampling_steps)
     grid_config = GridPlannerConfig(criterion=criterion)
     print(f"{cpu_name()}; split {args.split} (seed {split['seed']})", flush=True)
     rows = []

@@ -66,6 +66,9 @@ class ModelPlannerConfig:
         default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
     )
     """The timing of the paths (kind "accel": within the car's limits)."""
+    sampling_steps: int | None = None
+    """DDPM steps of each path, evenly spaced over the model's (respaced); None: all of
+    them."""
     rounds: int = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
     criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
@@ -74,6 +77,8 @@ class ModelPlannerConfig:
     def __post_init__(self) -> None:
         if self.rounds < 1:
             raise ValueError(f"rounds must be >= 1, got {self.rounds}")
+        if self.sampling_steps is not None and self.sampling_steps < 1:
+            raise ValueError(f"sampling_steps must be None or >= 1, got {self.sampling_steps}")
         for name in ("place_scale", "conflict_scale"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -160,6 +165,7 @@ def sample_paths(
             torch.as_tensor(goals[chosen], dtype=torch.float32),
             seed=draw,
             guide=Guide(model, guidance, terms, n_robots=1),
+            steps=config.sampling_steps,
         ).numpy()[..., :2]
         paths[pending] = fresh
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]
