@@ -138,7 +138,7 @@ def stored(*assets: str):
 def latest_models():
     """The diffusion model and the critic of the latest diffusion_checkpoint and
     mappo_critic."""
-    from mrdiff.critic import critic_from_state
+    from mrdiff.critics.joint import critic_from_state
     from mrdiff.diffusion.model import from_checkpoint
 
     checkpoint, critic = stored("diffusion_checkpoint", "mappo_critic")
@@ -215,8 +215,8 @@ def route_plans(
     import numpy as np
     import pandas as pd
 
+    from mrdiff.evaluation.oracle import oracle_plans
     from mrdiff.maze import load_maze
-    from mrdiff.oracle import oracle_plans
     from mrdiff.planning import load_scenario
 
     scenario = load_scenario(scenario_name)
@@ -257,7 +257,7 @@ def reference_neighbourhood(net, position, velocity, present):
     autograd (the critic's earlier code): what its written gradient is measured against."""
     import torch
 
-    from mrdiff.set_critic import plain_neighbourhood
+    from mrdiff.critics.team import plain_neighbourhood
 
     others = present[..., None, :] * (1 - torch.eye(present.shape[-1], dtype=present.dtype))
     return plain_neighbourhood(position, velocity, others, net.centres)

@@ -22,11 +22,11 @@ import pyarrow as pa
 import torch
 
 from mrdiff.envs.maze_nav import MazeNavVecEnv
+from mrdiff.evaluation.validity import swept_clearance
 from mrdiff.maze import Maze, load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.rl.ppo import LogFn
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig, car_geometry
-from mrdiff.validity import swept_clearance
 
 __all__ = [
     "TrajectoryConfig",
@@ -76,8 +76,8 @@ class TrajectoryConfig:
     """Sample actions from the policy (diverse data) rather than take its mean."""
     wall_safe_only: bool = False
     """Keep only episodes whose body clears every wall along every step, swept
-    (`mrdiff.validity`); False: every drivable one, some of which bring the body within its
-    radius of a wall (docs/decisions.md, "Wall-safe single-robot plans")."""
+    (`mrdiff.evaluation.validity`); False: every drivable one, some of which bring the body
+    within its radius of a wall (docs/decisions.md, "Wall-safe single-robot plans")."""
     seed: int = 0
 
     @property

@@ -17,8 +17,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from mrdiff.evaluation.metrics import interference
 from mrdiff.maze import Maze, load_maze
-from mrdiff.metrics import interference
 from mrdiff.sim.batch import BatchSim
 from mrdiff.sim.car import SimConfig, action_to_ctrl
 from mrdiff.sim.follow import FollowerConfig, PurePursuit, plan_headings

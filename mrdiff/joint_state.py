@@ -12,7 +12,7 @@ Per robot i (world frame), the block o_i holds
   neighbours       p_j - p_i for j != i, in index order   2 (N - 1)
 and the joint state is s = [o_1 | ... | o_N] (the paper's s = [o^1 || ... || o^N]).
 
-The set critic (mrdiff/set_critic.py) takes any N, so it reads the *team state* instead:
+The set critic (mrdiff/critics/team.py) takes any N, so it reads the *team state* instead:
 per robot the first three features of o_i (6), then the position p_i (2, from which it
 forms the pairs' relative positions) and a presence flag (1); a team padded to a fixed
 size for training (`pad_team`) has rows of zeros, flag 0, after its robots.

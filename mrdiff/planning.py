@@ -38,13 +38,13 @@ import yaml
 from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
-from mrdiff.critic import CONTROL_PERIOD, AnyCritic
+from mrdiff.critics.joint import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.evaluation.validity import check_free_point
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
 from mrdiff.numerics import flush_subnormals, torch_threads
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.validity import check_free_point
 
 __all__ = [
     "Scenario",

@@ -2,8 +2,8 @@
 
 Kinds, each a list of `Scenario`s drawn from one seed:
 - random: every start and goal uniform in the free space, with a body's route
-  (`mrdiff.validity.body_route_length`) of min_route to max_route metres from each robot's
-  start to its goal;
+  (`mrdiff.evaluation.validity.body_route_length`) of min_route to max_route metres from each
+  robot's start to its goal;
 - swap: two groups of N/2 exchange places: group A starts around one point and ends around
   another, group B the other way; the two points are `swap_route` apart along the maze's
   route, so the groups meet head-on on the corridors between;
@@ -22,9 +22,9 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from mrdiff.evaluation.validity import body_route_length
 from mrdiff.maze import Maze
 from mrdiff.planning import Scenario
-from mrdiff.validity import body_route_length
 
 __all__ = [
     "ProblemKind",

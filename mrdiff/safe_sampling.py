@@ -21,15 +21,15 @@ import torch
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.envs.maze_nav import MazeNavConfig
-from mrdiff.guidance import GuidanceConfig, JointGuide
-from mrdiff.maze import Maze
-from mrdiff.metrics import max_plan_step, plan_quality
-from mrdiff.validity import (
+from mrdiff.evaluation.metrics import max_plan_step, plan_quality
+from mrdiff.evaluation.validity import (
     body_route_length,
     check_free_point,
     plan_validity,
     validity_summary,
 )
+from mrdiff.guidance import GuidanceConfig, JointGuide
+from mrdiff.maze import Maze
 
 __all__ = [
     "WallSafetyConfig",

@@ -6,7 +6,7 @@ import pytest
 
 from mrdiff.coordination.accel_timing import accel_timing_index, turn_speed_cap
 from mrdiff.coordination.retiming import RetimingConfig, retime, retime_robots
-from mrdiff.metrics import pair_step_distances
+from mrdiff.evaluation.metrics import pair_step_distances
 from mrdiff.sim.limits import CarLimits, check_dynamics
 
 H = 176

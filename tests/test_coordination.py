@@ -13,14 +13,14 @@ from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
-from mrdiff.evaluation import evaluate_plans, joint_positions, success_rates, summarise
+from mrdiff.evaluation.metrics import pair_step_distances
+from mrdiff.evaluation.plans import evaluate_plans, joint_positions, success_rates, summarise
+from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.guidance.place import place_cost
 from mrdiff.guidance.separation import separation_cost
 from mrdiff.maze import Maze
-from mrdiff.metrics import pair_step_distances
 from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
-from mrdiff.stats import wilson_interval
 
 SEPARATION = 0.01
 OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))

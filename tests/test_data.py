@@ -14,11 +14,11 @@ from mrdiff.data import (
     to_table,
     trajectory_problems,
 )
+from mrdiff.evaluation.validity import swept_clearance
 from mrdiff.maze import load_maze
 from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.validity import swept_clearance
 
 H = 6
 MAX_STEP = TrajectoryConfig().max_step  # 3 m/s x 0.14 s

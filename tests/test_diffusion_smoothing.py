@@ -8,8 +8,8 @@ from benchmarks.common import with_smoothing
 from benchmarks.studies import diffusion_smoothing
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.envs.maze_nav import MazeNavConfig
+from mrdiff.evaluation.metrics import max_plan_step, plan_quality
 from mrdiff.maze import load_maze
-from mrdiff.metrics import max_plan_step, plan_quality
 
 
 def _stored() -> dict:

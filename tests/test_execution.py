@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mrdiff.evaluation.metrics import interference
 from mrdiff.execution import (
     ContactSim,
     ExecutionConfig,
@@ -21,7 +22,6 @@ from mrdiff.execution import (
     paired_delta,
 )
 from mrdiff.maze import Maze
-from mrdiff.metrics import interference
 from mrdiff.sim.car import SimConfig, car_geometry
 from mrdiff.sim.follow import FollowerConfig, PurePursuit, plan_headings
 from mrdiff.sim.worlds import maze_world

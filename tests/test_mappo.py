@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from mrdiff.critic import (
+from mrdiff.critics.joint import (
     Critic,
     critic_from_state,
     drifted_pairs,
@@ -136,7 +136,7 @@ def test_rollout_joint_state_equals_env_state_and_feeds_the_critic(trained):
 
 def test_critic_values_formation_above_overlap(trained):
     # 1,000 states in formation, each against its twin with two robots 0 to 0.3 m apart at
-    # the midpoint of their places (mrdiff.critic.overlap_pairs).
+    # the midpoint of their places (mrdiff.critics.joint.overlap_pairs).
     critic = critic_from_state(trained[0])
     assert overlap_preference(critic, OFFSETS, count=1000, seed=0) >= 0.9
 

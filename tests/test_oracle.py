@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from mrdiff.evaluation.oracle import oracle_metrics, oracle_plans, route_plan, shortest_route
 from mrdiff.maze import Maze, load_maze
-from mrdiff.oracle import oracle_metrics, oracle_plans, route_plan, shortest_route
 from mrdiff.planning import load_scenario
 
 

@@ -6,7 +6,7 @@ import torch
 from tiny_profile import TINY_OPS
 
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.metrics import max_plan_step
+from mrdiff.evaluation.metrics import max_plan_step
 from mrdiff.safe_sampling import WallSafetyConfig
 from pipeline.assets.diffusion import (
     DiffusionCheckConfig,

@@ -6,7 +6,7 @@ import pytest
 import torch
 from mlflow import MlflowClient
 
-from mrdiff.critic import critic_from_state, trajectory_value
+from mrdiff.critics.joint import critic_from_state, trajectory_value
 from pipeline import home
 from pipeline.assets.coordination import (
     MappoCheckConfig,

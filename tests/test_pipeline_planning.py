@@ -98,7 +98,7 @@ def test_an_edited_scenario_file_is_replanned(instance, tmp_path):
 def test_a_joint_critic_refuses_a_team_it_was_not_trained_for_before_planning():
     """A team of 8 with the 4-robot joint critic fails as a config error that
     names the scenario and the way out, before any plan is made."""
-    from mrdiff.critic import Critic
+    from mrdiff.critics.joint import Critic
     from mrdiff.planning import load_scenario
     from pipeline.assets.planning import critic_fitting
     from pipeline.edge import ConfigFieldError

@@ -3,14 +3,14 @@ import pandas as pd
 import pytest
 import torch
 
-from mrdiff.critic import Critic
+from mrdiff.critics.joint import Critic
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.diffusion.schedule import NoiseSchedule
-from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.evaluation.metrics import RHO_AGENT, RHO_OBS, interference
+from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide, clip_per_state
 from mrdiff.joint_state import block_dim
 from mrdiff.maze import Maze, load_maze
-from mrdiff.metrics import RHO_AGENT, RHO_OBS, interference
 from mrdiff.planning import (
     PLAN_SCHEMA,
     PlanningConfig,

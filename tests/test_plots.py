@@ -8,7 +8,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze, load_maze
-from mrdiff.plots import (
+from mrdiff.plots.maps import (
     draw_maze,
     plot_joint_plans,
     plot_maze_route,
@@ -159,7 +159,7 @@ def test_sweep_curves_carry_the_means_and_mark_the_choice():
 def test_success_lines_carry_the_rates_at_every_team_size():
     import pandas as pd
 
-    from mrdiff.stats import wilson_interval
+    from mrdiff.evaluation.stats import wilson_interval
 
     rows = []
     for method, hits in (("baseline", (0, 0, 0)), ("best", (10, 9, 10))):

@@ -13,7 +13,7 @@ from mrdiff.coordination.retiming import (
     arc_lengths,
     points_along,
 )
-from mrdiff.metrics import step_distances
+from mrdiff.evaluation.metrics import step_distances
 
 
 def reference_timing(grid, arc, blocked, width):

@@ -16,8 +16,8 @@ from mlflow import MlflowClient
 from scipy import stats
 from tiny_profile import TINY_PIPELINE_OPS
 
-from mrdiff.evaluation import evaluate_plans
-from mrdiff.seed_study import over_seeds, seed_rows
+from mrdiff.evaluation.plans import evaluate_plans
+from mrdiff.evaluation.seeds import over_seeds, seed_rows
 from pipeline import home
 from pipeline.assets.seed_study import SEED_ASSETS, SeedEntry, check_one_profile
 from pipeline.lineage import PID_TAG

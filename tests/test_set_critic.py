@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from mrdiff.critic import Critic, critic_from_state, trajectory_value
+from mrdiff.critics.joint import Critic, critic_from_state, trajectory_value
+from mrdiff.critics.team import RBF_CENTRES, RBF_WIDTH, SetCritic
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv, grid_offsets
 from mrdiff.joint_state import TEAM_FEATURES, joint_state, pad_team, team_state
 from mrdiff.rl.mappo import (
@@ -19,7 +20,6 @@ from mrdiff.rl.mappo import (
     policy_from_state,
     train_mappo,
 )
-from mrdiff.set_critic import RBF_CENTRES, RBF_WIDTH, SetCritic
 
 
 def random_team(n: int, seed: int = 0):

@@ -4,8 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mrdiff.evaluation import summarise
-from mrdiff.stats import bootstrap_interval, paired_comparison, signed_rank_p
+from mrdiff.evaluation.plans import summarise
+from mrdiff.evaluation.stats import bootstrap_interval, paired_comparison, signed_rank_p
 
 
 def test_signed_rank_p_matches_the_enumerated_null():

@@ -4,9 +4,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mrdiff.evaluation import evaluate_plans, success_rates
+from mrdiff.evaluation.plans import evaluate_plans, success_rates
+from mrdiff.evaluation.success import (
+    FAILURE_REASONS,
+    SuccessCriterion,
+    failure_reason,
+    joint_success,
+)
 from mrdiff.maze import Maze
-from mrdiff.success import FAILURE_REASONS, SuccessCriterion, failure_reason, joint_success
 
 OPEN = Maze.from_yaml_text("name: open\narena: [-10, -10, 10, 10]\nwalls:\n  - [3, -1, 4, 1]\n")
 DT = SuccessCriterion().control_period

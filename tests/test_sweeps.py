@@ -10,7 +10,7 @@ import pytest
 import yaml
 from tiny_profile import materialize_tiny
 
-from mrdiff.evaluation import choose_guidance_scale, sweep_summary
+from mrdiff.evaluation.plans import choose_guidance_scale, sweep_summary
 from pipeline import home
 from pipeline.assets.sweep import PartitionEntry, check_one_sweep
 from pipeline.storage import StoreError, load_latest

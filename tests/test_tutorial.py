@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
+from mrdiff.evaluation.oracle import TIMINGS, oracle_metrics
 from mrdiff.maze import load_maze
-from mrdiff.oracle import TIMINGS, oracle_metrics
 from mrdiff.planning import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

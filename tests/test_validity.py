@@ -4,6 +4,15 @@ import torch
 
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
+from mrdiff.evaluation.validity import (
+    PairSetConfig,
+    body_route_length,
+    check_free_point,
+    pair_set,
+    plan_validity,
+    segment_clearance,
+    validity_summary,
+)
 from mrdiff.execution import drive_single_plans
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import Scenario, ScenarioError
@@ -15,15 +24,6 @@ from mrdiff.safe_sampling import (
     sample_wall_safe,
 )
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.validity import (
-    PairSetConfig,
-    body_route_length,
-    check_free_point,
-    pair_set,
-    plan_validity,
-    segment_clearance,
-    validity_summary,
-)
 
 R = ROBOT_RADIUS
 

@@ -20,8 +20,8 @@ import json
 import torch
 
 from benchmarks.common import argument_parser, team_states, timed_features
+from mrdiff.critics.team import RBF_WIDTH, SetValueNet, pair_geometry
 from mrdiff.numerics import flush_subnormals
-from mrdiff.set_critic import RBF_WIDTH, SetValueNet, pair_geometry
 
 
 def as_products(net: SetValueNet, position, velocity, present) -> torch.Tensor:

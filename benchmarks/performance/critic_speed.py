@@ -22,8 +22,8 @@ import time
 import torch
 
 from benchmarks.common import HORIZON, argument_parser, mean_seconds, reference_neighbourhood
-from mrdiff.critic import trajectory_value
-from mrdiff.set_critic import SetCritic, SetValueNet
+from mrdiff.critics.joint import trajectory_value
+from mrdiff.critics.team import SetCritic, SetValueNet
 
 
 def seconds(step, runs: int) -> float:

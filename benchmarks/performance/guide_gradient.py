@@ -27,9 +27,9 @@ from benchmarks.common import (
     planning_profile,
     reference_neighbourhood,
 )
-from mrdiff.evaluation import evaluate_plans
+from mrdiff.critics.team import SetValueNet
+from mrdiff.evaluation.plans import evaluate_plans
 from mrdiff.planning import load_scenario, plan_scenario
-from mrdiff.set_critic import SetValueNet
 
 WRITTEN = SetValueNet._neighbourhood
 

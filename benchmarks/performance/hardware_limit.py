@@ -28,12 +28,12 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from benchmarks.common import argument_parser, diffusion_profile
-from mrdiff.critic import trajectory_value
+from mrdiff.critics.joint import trajectory_value
+from mrdiff.critics.team import SetCritic
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, train_step
 from mrdiff.envs.formation import FormationVecEnv
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.numerics import flush_subnormals
-from mrdiff.set_critic import SetCritic
 
 TEAMS = (4, 16)
 FAST_STEPS = 32  # sampling_steps of the strided sampler timed beside the full one

@@ -5,7 +5,7 @@ teams, the rest on every team size) for each --seeds, then reports per seed:
   - training wall time and rows/s (the machine's load makes single runs vary);
   - the evaluation (128 deterministic episodes): mean, median and max final formation error,
     success rate (every robot within 0.5 m of its formation target);
-  - the critic on 1,000 synthetic states each (mrdiff/critic.py): share preferring the
+  - the critic on 1,000 synthetic states each (mrdiff/critics/joint.py): share preferring the
     formation to the same state with two robots overlapping, and how grad V acts on two
     robots 0.3 m apart (separating share, each robot's component pointing away).
 The last line printed is one JSON object.
@@ -21,7 +21,7 @@ import json
 import numpy as np
 
 from benchmarks.common import argument_parser
-from mrdiff.critic import critic_from_state, overlap_preference, separation_rates
+from mrdiff.critics.joint import critic_from_state, overlap_preference, separation_rates
 from mrdiff.rl.mappo import MappoConfig, train_mappo
 
 

@@ -37,7 +37,7 @@ from mrdiff.numerics import flush_subnormals
 
 
 def neighbourhood_seconds(states: int, rounds: int = 10) -> float:
-    from mrdiff.set_critic import SetValueNet
+    from mrdiff.critics.team import SetValueNet
 
     torch.manual_seed(0)
     torch.set_num_threads(2)

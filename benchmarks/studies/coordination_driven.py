@@ -26,7 +26,7 @@ from benchmarks.common import (
     planning_profile,
     with_attempts,
 )
-from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.execution import execute_plans, execution_metrics
 from mrdiff.planning import METHODS, load_scenario, plan_scenario
 

@@ -31,7 +31,7 @@ from benchmarks.common import (
     planning_profile,
     with_attempts,
 )
-from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.planning import METHODS, load_scenario, plan_scenario
 
 

@@ -30,11 +30,11 @@ from benchmarks.common import (
     refuse_test_scenarios,
     stored,
 )
-from mrdiff.critic import critic_from_state
+from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.evaluation import evaluate_plans
+from mrdiff.evaluation.plans import evaluate_plans
+from mrdiff.evaluation.stats import paired_comparison
 from mrdiff.planning import load_scenario, plan_scenario
-from mrdiff.stats import paired_comparison
 
 METHODS = ["baseline", "guided"]
 

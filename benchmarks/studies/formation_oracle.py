@@ -19,9 +19,9 @@ import numpy as np
 
 from benchmarks.common import argument_parser
 from mrdiff.envs.formation import FormationVecEnv
+from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.rl.mappo import MappoConfig
 from mrdiff.sim.car import CarGeometry
-from mrdiff.stats import wilson_interval
 
 LOOKAHEAD = (0.3, 1.5)
 """Pure pursuit's distance to the goal is clipped to this range (m): far goals do not

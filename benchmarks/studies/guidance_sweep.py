@@ -20,7 +20,7 @@ import json
 import mlflow
 
 from benchmarks.common import argument_parser, latest_models, refuse_test_scenarios
-from mrdiff.evaluation import evaluate_plans, summarise
+from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.maze import load_maze
 from mrdiff.planning import PlanningConfig, load_scenario, plan_scenario

@@ -21,8 +21,8 @@ import json
 import numpy as np
 
 from benchmarks.common import stored
-from mrdiff.evaluation import evaluate_plans, joint_positions
-from mrdiff.metrics import nearest_neighbour_distance
+from mrdiff.evaluation.metrics import nearest_neighbour_distance
+from mrdiff.evaluation.plans import evaluate_plans, joint_positions
 
 GOAL_RADIUS = 0.5
 

@@ -25,10 +25,10 @@ import yaml
 from benchmarks.common import ROOT, argument_parser, cpu_name, stored
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
+from mrdiff.evaluation.stats import wilson_interval
+from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.problems import problem_set, split_sets
-from mrdiff.stats import wilson_interval
-from mrdiff.success import SuccessCriterion
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
 

@@ -28,9 +28,9 @@ from benchmarks.common import (
     planning_profile,
     refuse_test_scenarios,
 )
-from mrdiff.evaluation import evaluate_plans
+from mrdiff.evaluation.plans import evaluate_plans
+from mrdiff.evaluation.stats import paired_comparison, wilson_interval
 from mrdiff.planning import load_scenario, plan_scenario
-from mrdiff.stats import paired_comparison, wilson_interval
 
 
 def main() -> None:

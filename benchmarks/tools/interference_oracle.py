@@ -1,9 +1,9 @@
 """The quick design check for a maze and scenario: the R_agent of shortest-route plans.
 
 For each maze and scenario it prints the interference of the oracle joint plan (every robot
-on its own smoothed shortest route, `mrdiff.oracle`) under both timings: `rest` (driven at
-the car's top speed x control period, then held at the goal: the first data set) and `span`
-(resampled evenly to the horizon, arriving at t = H-1: the data contract of
+on its own smoothed shortest route, `mrdiff.evaluation.oracle`) under both timings: `rest`
+(driven at the car's top speed x control period, then held at the goal: the first data set) and
+`span` (resampled evenly to the horizon, arriving at t = H-1: the data contract of
 docs/architecture.md, "Contract: trajectories").
 No learned model is involved, so it runs in seconds; it is the ceiling a learned baseline
 can be compared against. A maze given for a scenario replaces the scenario's own.
@@ -19,8 +19,8 @@ from __future__ import annotations
 import json
 
 from benchmarks.common import argument_parser
+from mrdiff.evaluation.oracle import TIMINGS, oracle_metrics
 from mrdiff.maze import load_maze
-from mrdiff.oracle import TIMINGS, oracle_metrics
 from mrdiff.planning import load_scenario
 
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mrdiff.evaluation.metrics import RHO_AGENT, pair_step_distances
 from mrdiff.maze import Maze
-from mrdiff.metrics import RHO_AGENT, pair_step_distances
 
 __all__ = ["joint_conflicts"]
 

@@ -9,9 +9,9 @@ import pandas as pd
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import JointPlan, ModelPlannerConfig, plan_with_model
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.evaluation.stats import wilson_interval
+from mrdiff.evaluation.success import FAILURE_REASONS, SuccessCriterion, joint_success
 from mrdiff.maze import Maze
-from mrdiff.stats import wilson_interval
-from mrdiff.success import FAILURE_REASONS, SuccessCriterion, joint_success
 
 __all__ = ["PLANNERS", "plan_side_by_side", "judge_plans", "problem_summary", "car_plan_table"]
 

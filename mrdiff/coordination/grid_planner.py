@@ -33,9 +33,9 @@ from mrdiff.coordination.retiming import (
     points_along,
     retime_robots,
 )
+from mrdiff.evaluation.success import SuccessCriterion, joint_success
 from mrdiff.maze import Maze
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.success import SuccessCriterion, joint_success
 
 __all__ = ["GridPlannerConfig", "GridPlanError", "plan_on_grid", "free_cells"]
 

@@ -23,14 +23,14 @@ from scipy.spatial import cKDTree
 
 from mrdiff.coordination.retiming import RetimingConfig, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
+from mrdiff.evaluation.validity import plan_validity
 from mrdiff.guidance.clearance import ClearanceTerm
 from mrdiff.guidance.conflict import ConflictTerm
 from mrdiff.guidance.guide import Guide
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze
 from mrdiff.safe_sampling import WallSafetyConfig
-from mrdiff.success import SuccessCriterion, joint_success, robot_checks
-from mrdiff.validity import plan_validity
 
 __all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]
 

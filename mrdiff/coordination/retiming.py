@@ -32,7 +32,7 @@ from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
 from mrdiff.coordination.accel_timing import accel_timing_index, turn_speed_cap
-from mrdiff.metrics import step_distances
+from mrdiff.evaluation.metrics import step_distances
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.limits import CarLimits
 

@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from mrdiff.critic import AnyCritic
+from mrdiff.critics.joint import AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.guidance.clearance import ClearanceTerm
 from mrdiff.guidance.config import GuidanceConfig

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from mrdiff.critic import AnyCritic, trajectory_value
+from mrdiff.critics.joint import AnyCritic, trajectory_value
 
 __all__ = ["ValueTerm"]
 

@@ -6,7 +6,7 @@ actor is shared, the id lets it tell the formation places apart); the critic see
 joint state of the copy, the same for every agent of that copy, so V is one scalar per
 joint state. Every row gets the team reward.
 
-With `critic = "set"` (any team size) the critic is the set critic of mrdiff/set_critic.py and
+With `critic = "set"` (any team size) the critic is the set critic of mrdiff/critics/team.py and
 `TeamRows` trains it on teams of every size in `team_sizes` at once: one env per size,
 each size with the same number of copies. The actor then observes its k nearest
 neighbours instead of every robot and no agent id, so one actor fits every team size; the
@@ -23,11 +23,11 @@ from typing import Literal, get_args
 import numpy as np
 import torch
 
+from mrdiff.critics.team import SetValueNet
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
 from mrdiff.numerics import torch_threads
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
-from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
 
 __all__ = [

@@ -8,8 +8,13 @@ import numpy as np
 import pydantic
 from pydantic import Field
 
-from mrdiff.critic import critic_from_state, overlap_preference, separation_rates, value_field
-from mrdiff.plots import plot_robot_curves, plot_value_field
+from mrdiff.critics.joint import (
+    critic_from_state,
+    overlap_preference,
+    separation_rates,
+    value_field,
+)
+from mrdiff.plots.maps import plot_robot_curves, plot_value_field
 from mrdiff.rl.mappo import CriticKind, MappoConfig, train_mappo
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig
@@ -153,7 +158,7 @@ def mappo_critic(
         stored = train_mappo(library_config, log)
         curves, evaluation = stored["curves"], stored["evaluation"]
         critic, offsets = critic_from_state(stored), np.asarray(stored["offsets"])
-        # The critic's coordination sense on 1,000 synthetic states each (mrdiff/critic.py).
+        # The critic's coordination sense on 1,000 synthetic states each (mrdiff/critics/joint.py).
         preference = overlap_preference(critic, offsets)
         separation = separation_rates(critic, offsets, gap=0.3)
         (trace,) = evaluation["trace"][:1]

@@ -8,8 +8,8 @@ from pydantic import Field
 
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
 from mrdiff.diffusion.unet import check_horizon
-from mrdiff.metrics import max_plan_step
-from mrdiff.plots import plot_curve, plot_plans
+from mrdiff.evaluation.metrics import max_plan_step
+from mrdiff.plots.maps import plot_curve, plot_plans
 from mrdiff.safe_sampling import (
     WallSafetyConfig,
     held_out_quality,

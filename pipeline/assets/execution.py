@@ -19,9 +19,9 @@ from mrdiff.execution import (
     execution_metrics,
     execution_summary,
 )
-from mrdiff.execution_plots import execution_gif, plot_planned_executed, plot_planned_vs_executed
 from mrdiff.maze import load_maze
 from mrdiff.planning import BEST_METHOD
+from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig
 from pipeline.assets.planning import guided_plans, metric_table

@@ -9,12 +9,12 @@ import pydantic
 from pydantic import Field
 
 from mrdiff.coordination.retiming import RetimingConfig
-from mrdiff.critic import critic_from_state
+from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.evaluation import evaluate_plans, joint_positions, success_rates, summarise
+from mrdiff.evaluation.metrics import RHO_AGENT
+from mrdiff.evaluation.plans import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
-from mrdiff.metrics import RHO_AGENT
 from mrdiff.planning import (
     BEST_METHOD,
     METHODS,
@@ -25,7 +25,7 @@ from mrdiff.planning import (
     load_scenario,
     plan_scenario,
 )
-from mrdiff.plots import (
+from mrdiff.plots.maps import (
     plot_joint_plans,
     plot_nearest_neighbour,
     plot_rates,

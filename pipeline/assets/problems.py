@@ -24,10 +24,10 @@ from mrdiff.coordination.compare import (
 from mrdiff.coordination.grid_planner import GridPlannerConfig
 from mrdiff.coordination.per_robot import ModelPlannerConfig
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.execution import joint_runs
 from mrdiff.maze import load_maze
 from mrdiff.problems import problem_set, split_sets
-from mrdiff.success import SuccessCriterion
 from pipeline.edge import EdgeConfig, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream

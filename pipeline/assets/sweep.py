@@ -18,11 +18,11 @@ import pydantic
 from pydantic import Field
 
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.evaluation import choose_guidance_scale, evaluate_plans
-from mrdiff.evaluation import sweep_summary as summarise_sweep
+from mrdiff.evaluation.plans import choose_guidance_scale, evaluate_plans
+from mrdiff.evaluation.plans import sweep_summary as summarise_sweep
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning import TEST_SCENARIOS, PlanningConfig, plan_scenario
-from mrdiff.plots import plot_sweep
+from mrdiff.plots.maps import plot_sweep
 from pipeline.assets.planning import checked_scenarios, critic_fitting, known_space
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest

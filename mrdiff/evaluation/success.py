@@ -3,8 +3,8 @@
 A joint plan, positions [N, H, 2] every control period, succeeds when
 - pair: every pair of robots stays `separation` apart (two radii: the bodies do not touch) at
   every state and along every step, both robots moving straight at constant speed;
-- wall: every robot is wall-safe (`mrdiff.validity.swept_clearance`: every step swept as a
-  segment keeps the body radius from every wall and the arena's edge);
+- wall: every robot is wall-safe (`mrdiff.evaluation.validity.swept_clearance`: every step
+  swept as a segment keeps the body radius from every wall and the arena's edge);
 - dynamics: every robot's speed and accelerations stay within the car's measured limits at
   every step (`mrdiff.sim.limits.check_dynamics`, from rest);
 - goal: every robot ends within `goal_tolerance` of its goal;
@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mrdiff.evaluation.metrics import pair_step_distances
+from mrdiff.evaluation.validity import swept_clearance
 from mrdiff.maze import Maze
-from mrdiff.metrics import pair_step_distances
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
 from mrdiff.sim.limits import CarLimits, check_dynamics
-from mrdiff.validity import swept_clearance
 
 __all__ = [
     "FAILURE_REASONS",

@@ -10,8 +10,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
+from mrdiff.evaluation.metrics import nearest_neighbour_distance
 from mrdiff.maze import Maze
-from mrdiff.metrics import nearest_neighbour_distance
 
 __all__ = [
     "draw_maze",

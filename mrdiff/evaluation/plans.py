@@ -7,10 +7,10 @@ import numpy as np
 import pandas as pd
 
 from mrdiff.coordination.collisions import joint_conflicts
+from mrdiff.evaluation.metrics import interference, step_ratios
+from mrdiff.evaluation.stats import paired_comparison, wilson_interval
+from mrdiff.evaluation.success import FAILURE_REASONS, joint_success
 from mrdiff.maze import load_maze
-from mrdiff.metrics import interference, step_ratios
-from mrdiff.stats import paired_comparison, wilson_interval
-from mrdiff.success import FAILURE_REASONS, joint_success
 
 __all__ = [
     "joint_positions",
@@ -36,10 +36,10 @@ def joint_positions(plans: pd.DataFrame) -> dict[tuple, np.ndarray]:
 def evaluate_plans(plans: pd.DataFrame) -> pd.DataFrame:
     """metric_table: one row per (scenario, method, repeat) with the interference metrics,
     the collision measures of `joint_conflicts`, the strict criterion's verdict
-    (`mrdiff.success.joint_success`, its time the plan's seconds: strict_success, failure and
-    its measures), the largest step and step ratio over the robots (the plan-quality check's
-    bounds), and `paired` (the repeat is one of the paired repeats the rates are summarised
-    over)."""
+    (`mrdiff.evaluation.success.joint_success`, its time the plan's seconds: strict_success,
+    failure and its measures), the largest step and step ratio over the robots (the
+    plan-quality check's bounds), and `paired` (the repeat is one of the paired repeats the
+    rates are summarised over)."""
     rows, mazes = [], {}
     firsts = plans[plans.t == 0].sort_values(["scenario", "method", "repeat", "agent"])
     by_key = {k: g for k, g in firsts.groupby(["scenario", "method", "repeat"], sort=False)}

@@ -17,8 +17,8 @@ from typing import Literal
 
 import numpy as np
 
+from mrdiff.evaluation.metrics import interference
 from mrdiff.maze import Maze
-from mrdiff.metrics import interference
 
 __all__ = ["Timing", "TIMINGS", "shortest_route", "route_plan", "oracle_plans", "oracle_metrics"]
 
@@ -88,6 +88,6 @@ def oracle_plans(
 def oracle_metrics(
     maze: Maze, starts: np.ndarray, goals: np.ndarray, *, horizon: int, timing: Timing, **route
 ) -> dict[str, float]:
-    """`mrdiff.metrics.interference` of the oracle's joint plan."""
+    """`mrdiff.evaluation.metrics.interference` of the oracle's joint plan."""
     plans = oracle_plans(maze, starts, goals, horizon=horizon, timing=timing, **route)
     return interference(plans, np.asarray(goals, dtype=float), maze)

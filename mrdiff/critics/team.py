@@ -1,6 +1,6 @@
 """A team-size-free critic: V of any N >= 2 robots, invariant to their order.
 
-The joint critic (mrdiff/critic.py) reads a fixed layout of exactly N robots. This one reads
+The joint critic (mrdiff/critics/joint.py) reads a fixed layout of exactly N robots. This one reads
 the team state of `mrdiff.joint_state.team_state`, one row per robot, and is built from
 pieces that do not care how many rows there are or in which order:
 
@@ -171,7 +171,7 @@ class _Neighbourhood(torch.autograd.Function):
 
 
 class SetCritic(nn.Module):
-    """V_phi of any team of N >= 2 robots; the same interface as `mrdiff.critic.Critic`."""
+    """V_phi of any team of N >= 2 robots; the same interface as `mrdiff.critics.joint.Critic`."""
 
     n_agents = None
     """No fixed team size (the joint critic's is an int)."""

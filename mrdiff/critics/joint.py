@@ -3,7 +3,7 @@
 The critic is rebuilt from the dict `mrdiff.rl.mappo.train_mappo` stores (the critic's
 state dict plus the config), so the guide needs neither the actor nor the env. The joint
 critic's input is `mrdiff.joint_state.joint_state`, the function the env's `state()` uses;
-the set critic (mrdiff/set_critic.py, any team size) reads `team_state`. Both are called
+the set critic (mrdiff/critics/team.py, any team size) reads `team_state`. Both are called
 through `state_value(positions, velocities, target, offsets)`; on a diffusion trajectory
 the velocities come from finite differences of the positions over the control period.
 """
@@ -16,9 +16,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from mrdiff.critics.team import SetCritic
 from mrdiff.joint_state import joint_state, joint_state_dim
 from mrdiff.rl.ppo import _mlp
-from mrdiff.set_critic import SetCritic
 from mrdiff.sim.car import SimConfig
 
 __all__ = [

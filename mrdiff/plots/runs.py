@@ -12,7 +12,7 @@ from matplotlib.patches import Circle
 from PIL import Image
 
 from mrdiff.maze import Maze
-from mrdiff.plots import draw_maze
+from mrdiff.plots.maps import draw_maze
 from mrdiff.sim.car import ROBOT_RADIUS
 
 __all__ = ["plot_planned_executed", "plot_planned_vs_executed", "execution_gif"]

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.maze import Maze, MazeError
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.stats import wilson_interval
 
 __all__ = [
     "segment_clearance",

@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from mrdiff.evaluation import summarise
-from mrdiff.stats import wilson_interval
+from mrdiff.evaluation.plans import summarise
+from mrdiff.evaluation.stats import wilson_interval
 
 MEASURES = ("r_agent", "r_obs", "r_agent_delta", "r_obs_delta", "success_pct")
 """Per-seed measures, in percent or points: the rates, their drops against the baseline and

@@ -1,0 +1,1 @@
+"""Measuring plans: metrics, validity, the strict criterion, statistics, the oracle, tables."""
