@@ -1,6 +1,6 @@
-# Problem sets of per-robot problems (mrdiff.problems): each robot its own start and goal in
+# Problem sets of per-robot problems (mrdiff.scenarios.problem_sets): each robot its own start and goal in
 # the paper maze. A split's sets are every kind at every team size, each set's seed derived
-# from the split's seed, the kind and the size (mrdiff.problems.split_sets). Methods are
+# from the split's seed, the kind and the size (mrdiff.scenarios.problem_sets.split_sets). Methods are
 # chosen on `validation` only; `test` is planned once, at the end, and reported as first
 # obtained. Both seeds were written here before any plan of either split existed.
 validation:

@@ -1,5 +1,5 @@
 """Executing plans in MuJoCo: the pure-pursuit follower, contact counting, the plan-table
-checks and the execution metrics (mrdiff/sim/follow.py, mrdiff/execution.py)."""
+checks and the execution metrics (mrdiff/sim/follow.py, mrdiff/sim/execute.py)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ import pandas as pd
 import pytest
 
 from mrdiff.evaluation.metrics import interference
-from mrdiff.execution import (
+from mrdiff.maze import Maze
+from mrdiff.sim.car import SimConfig, car_geometry
+from mrdiff.sim.execute import (
     ContactSim,
     ExecutionConfig,
     PlanTableError,
@@ -21,8 +23,6 @@ from mrdiff.execution import (
     execution_summary,
     paired_delta,
 )
-from mrdiff.maze import Maze
-from mrdiff.sim.car import SimConfig, car_geometry
 from mrdiff.sim.follow import FollowerConfig, PurePursuit, plan_headings
 from mrdiff.sim.worlds import maze_world
 

@@ -10,7 +10,7 @@ import yaml
 from tiny_profile import materialize_tiny
 
 from mrdiff.maze import load_maze
-from mrdiff.problems import problem_set
+from mrdiff.scenarios.problem_sets import problem_set
 from pipeline import home
 from pipeline.assets.problems import SETS
 from pipeline.problem_sets import defs as problem_defs

@@ -20,11 +20,11 @@ from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.evaluation.success import joint_success
 from mrdiff.evaluation.validity import body_route_length
-from mrdiff.execution import joint_runs
 from mrdiff.guidance.conflict import conflict_cost
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze, load_maze
-from mrdiff.problems import ProblemError, ProblemSetConfig, problem_set, split_sets
+from mrdiff.scenarios.problem_sets import ProblemError, ProblemSetConfig, problem_set, split_sets
+from mrdiff.sim.execute import joint_runs
 
 OPEN = Maze.from_yaml_text("name: open\narena: [-6, -6, 6, 6]\nwalls: []\n")
 

@@ -3,7 +3,7 @@
 On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make run`), with the
 profile's settings (configs/paper.yaml's guided_plans): --repeats joint plans per scenario
 and method (one batch, seed --seed), their collision-free share, and the same plans driven by
-the cars (`mrdiff.execution.execute_plans`, all cars of a joint plan in one MuJoCo world):
+the cars (`mrdiff.sim.execute.execute_plans`, all cars of a joint plan in one MuJoCo world):
 car-car and car-wall contact in percent of robot-timesteps, the share of cars at their goal
 and the mean tracking error. Meant for choosing a method on the validation scenarios by what
 the cars do as well as by the plans.
@@ -27,8 +27,8 @@ from benchmarks.common import (
     with_attempts,
 )
 from mrdiff.evaluation.plans import evaluate_plans, summarise
-from mrdiff.execution import execute_plans, execution_metrics
 from mrdiff.planning import METHODS, load_scenario, plan_scenario
+from mrdiff.sim.execute import execute_plans, execution_metrics
 
 
 def main() -> None:

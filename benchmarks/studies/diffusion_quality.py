@@ -24,8 +24,8 @@ import torch
 
 from benchmarks.common import diffusion_stage, stored
 from mrdiff.diffusion.model import from_checkpoint, trajectory_array
+from mrdiff.diffusion.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
-from mrdiff.safe_sampling import held_out_quality
 
 LEVELS = (0, 10, 30, 60, 100, 150, 200, 255)
 

@@ -24,8 +24,8 @@ import torch
 
 from benchmarks.common import argument_parser, stored, with_smoothing
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.diffusion.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
-from mrdiff.safe_sampling import held_out_quality
 
 
 def quality(model: TrajectoryDiffusion, maze, seeds: list[int], pairs: int) -> dict[str, float]:

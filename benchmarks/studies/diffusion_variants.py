@@ -27,8 +27,8 @@ import yaml
 
 from benchmarks.common import diffusion_stage, stored
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
+from mrdiff.diffusion.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
-from mrdiff.safe_sampling import held_out_quality
 
 
 def variant(arguments: list[str]) -> DiffusionConfig:

@@ -28,7 +28,7 @@ from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
 from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
-from mrdiff.problems import problem_set, split_sets
+from mrdiff.scenarios.problem_sets import problem_set, split_sets
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
 

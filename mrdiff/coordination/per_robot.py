@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from mrdiff.coordination.retiming import RetimingConfig, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.diffusion.wall_safety import WallSafetyConfig
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
 from mrdiff.evaluation.validity import plan_validity
 from mrdiff.guidance.clearance import ClearanceTerm
@@ -30,7 +31,6 @@ from mrdiff.guidance.conflict import ConflictTerm
 from mrdiff.guidance.guide import Guide
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze
-from mrdiff.safe_sampling import WallSafetyConfig
 
 __all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]
 

@@ -1,10 +1,11 @@
 """Per-robot problem sets, planned by our model planner and the classical grid planner side by
 side: one static partition per set of configs/problems.yaml ("validation.random8", ...).
 
-`problem_plans` draws its partition's problems (`mrdiff.problems`) and plans them with both
-planners (`mrdiff.coordination.compare`); `problem_table` judges each joint plan by the strict
-criterion and summarises the set, planner by planner. Partitioned assets cannot join the main
-location's `--select '*'`, so they live in their own location (`pipeline.problem_sets`).
+`problem_plans` draws its partition's problems (`mrdiff.scenarios.problem_sets`) and plans
+them with both planners (`mrdiff.coordination.compare`); `problem_table` judges each joint plan
+by the strict criterion and summarises the set, planner by planner. Partitioned assets cannot
+join the main location's `--select '*'`, so they live in their own location
+(`pipeline.problem_sets`).
 """
 
 from pathlib import Path
@@ -25,9 +26,9 @@ from mrdiff.coordination.grid_planner import GridPlannerConfig
 from mrdiff.coordination.per_robot import ModelPlannerConfig
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.success import SuccessCriterion
-from mrdiff.execution import joint_runs
 from mrdiff.maze import load_maze
-from mrdiff.problems import problem_set, split_sets
+from mrdiff.scenarios.problem_sets import problem_set, split_sets
+from mrdiff.sim.execute import joint_runs
 from pipeline.edge import EdgeConfig, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
