@@ -4,13 +4,7 @@ import pytest
 import torch
 
 from mrdiff.data import to_table
-from mrdiff.diffusion.model import (
-    DiffusionConfig,
-    TrajectoryDiffusion,
-    from_checkpoint,
-    train_diffusion,
-    trajectory_array,
-)
+from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, from_checkpoint
 from mrdiff.diffusion.schedule import NoiseSchedule
 from mrdiff.diffusion.spline import (
     acceleration_smoother,
@@ -18,6 +12,7 @@ from mrdiff.diffusion.spline import (
     fit_control_points,
     greville_abscissae,
 )
+from mrdiff.diffusion.training import train_diffusion, trajectory_array
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
 
 

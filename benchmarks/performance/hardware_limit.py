@@ -30,7 +30,8 @@ from torch.utils.flop_counter import FlopCounterMode
 from benchmarks.common import argument_parser, diffusion_profile
 from mrdiff.critics.joint import trajectory_value
 from mrdiff.critics.team import SetCritic
-from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, train_step
+from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.diffusion.training import train_step
 from mrdiff.envs.formation import FormationVecEnv
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.numerics import flush_subnormals

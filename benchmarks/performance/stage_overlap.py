@@ -44,7 +44,8 @@ def mappo_child(rows: int) -> dict:
 
 
 def diffusion_child(epochs: int) -> dict:
-    from mrdiff.diffusion.model import DiffusionConfig, train_diffusion
+    from mrdiff.diffusion.model import DiffusionConfig
+    from mrdiff.diffusion.training import train_diffusion
 
     table = stored("trajectories")
     begin = time.perf_counter()

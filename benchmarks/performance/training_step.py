@@ -26,7 +26,8 @@ import torch.nn.functional as F
 from torch.profiler import ProfilerActivity, profile
 
 from benchmarks.common import argument_parser, diffusion_profile, mean_seconds
-from mrdiff.diffusion.model import TrajectoryDiffusion, train_step
+from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.diffusion.training import train_step
 
 OPTIMISERS = {"loop": {"foreach": False}, "foreach": {"foreach": True}, "fused": {"fused": True}}
 KINDS = {

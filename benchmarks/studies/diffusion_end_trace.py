@@ -19,8 +19,8 @@ import numpy as np
 import torch
 
 from benchmarks.common import argument_parser, stored, with_smoothing
-from mrdiff.diffusion.model import trajectory_array
 from mrdiff.diffusion.spline import fit_control_points
+from mrdiff.diffusion.training import trajectory_array
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 

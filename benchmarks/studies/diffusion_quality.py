@@ -23,7 +23,8 @@ import numpy as np
 import torch
 
 from benchmarks.common import diffusion_stage, stored
-from mrdiff.diffusion.model import from_checkpoint, trajectory_array
+from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.diffusion.training import trajectory_array
 from mrdiff.diffusion.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
 

@@ -26,7 +26,8 @@ import torch
 import yaml
 
 from benchmarks.common import diffusion_stage, stored
-from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
+from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint
+from mrdiff.diffusion.training import train_diffusion
 from mrdiff.diffusion.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
 

@@ -6,7 +6,8 @@ import dagster as dg
 from annotated_types import Ge
 from pydantic import Field
 
-from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint, train_diffusion
+from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint
+from mrdiff.diffusion.training import train_diffusion
 from mrdiff.diffusion.unet import check_horizon
 from mrdiff.diffusion.wall_safety import (
     WallSafetyConfig,
