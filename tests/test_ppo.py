@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from mrdiff.rl.maze_policy import MazePolicyConfig, policy_from_state, train_maze_policy
-from mrdiff.rl.ppo import ActorCritic, PPOConfig, RowStep, _normalised, gae, train_ppo
+from mrdiff.rl.ppo import ActorCritic, PPOConfig, RowStep, gae, normalised_advantages, train_ppo
 
 
 def test_gae_matches_a_hand_computation():
@@ -93,14 +93,14 @@ def test_a_separately_clipped_actor_does_not_feel_the_critics_gradient():
 def test_advantages_are_normalised_within_each_group():
     advantages = torch.tensor([1.0, 3.0, 10.0, 20.0, 30.0])
     groups = torch.tensor([2, 2, 5, 5, 5])
-    out = _normalised(advantages, groups)
+    out = normalised_advantages(advantages, groups)
     # By hand: group 2 has mean 2 and std sqrt(2), group 5 mean 20 and std 10.
     expected = [-1 / np.sqrt(2), 1 / np.sqrt(2), -1.0, 0.0, 1.0]
     np.testing.assert_allclose(out.numpy(), expected, rtol=1e-6)
     # One group: the batch's own normalisation, to the bit; so is no grouping.
     whole = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    assert torch.equal(_normalised(advantages, torch.zeros(5, dtype=torch.long)), whole)
-    assert torch.equal(_normalised(advantages), whole)
+    assert torch.equal(normalised_advantages(advantages, torch.zeros(5, dtype=torch.long)), whole)
+    assert torch.equal(normalised_advantages(advantages), whole)
 
 
 def test_truncated_rows_bootstrap_from_the_final_state():

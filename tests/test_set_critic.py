@@ -14,11 +14,11 @@ from mrdiff.joint_state import TEAM_FEATURES, joint_state, pad_team, team_state
 from mrdiff.rl.mappo import (
     MappoConfig,
     TeamRows,
-    _phases,
     evaluate_formation,
     mappo_config_from_dict,
     policy_from_state,
     train_mappo,
+    training_phases,
 )
 
 
@@ -254,7 +254,7 @@ def test_a_warm_up_trains_its_sizes_first_then_every_size(trained):
     plain = trained["critic_state_dict"]
     assert not torch.equal(trained_apart, torch.cat([v.flatten() for v in plain.values()]))
     # The joint critic trains its one team size throughout: the warm-up does not apply.
-    (only_phase,) = _phases(dataclasses.replace(config, critic="joint"), rows="the rows")
+    (only_phase,) = training_phases(dataclasses.replace(config, critic="joint"), rows="the rows")
     assert only_phase == ("the rows", config.ppo)
 
 

@@ -7,8 +7,8 @@ from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.diffusion.wall_safety import (
     FreeSpaceProjection,
     WallSafetyConfig,
-    _best,
-    _score,
+    best_candidates,
+    candidate_score,
     sample_wall_safe,
 )
 from mrdiff.evaluation.validity import (
@@ -145,9 +145,9 @@ def test_the_best_candidate_is_a_valid_one_then_the_one_with_most_clearance():
     }
     # Trip 0: rows 0, 2, 4: 0.2 (invalid), 0.3 (valid), 0.35 (invalid) -> row 2.
     # Trip 1: rows 1, 3, 5: 0.9 (invalid), 0.5 (valid), 0.1 -> row 3.
-    assert _best(validity, 2, 3).tolist() == [2, 3]
+    assert best_candidates(validity, 2, 3).tolist() == [2, 3]
     validity["valid"][:] = False  # none valid: the most clearance
-    assert _best(validity, 2, 3).tolist() == [4, 1]
+    assert best_candidates(validity, 2, 3).tolist() == [4, 1]
 
 
 def tiny_model() -> TrajectoryDiffusion:
@@ -165,7 +165,7 @@ def test_resampling_draws_again_only_the_plans_not_yet_valid():
     assert (again["attempt"][kept] == 1).all()
     assert np.array_equal(once[kept], more[kept])  # a valid first sample is kept as it is
     # Every other trip keeps the best of its 3 samples: never worse than its first.
-    assert (_score(again) >= _score(first)).all() and again["attempt"].max() <= 3
+    assert (candidate_score(again) >= candidate_score(first)).all() and again["attempt"].max() <= 3
     assert (~kept).any()  # the untrained model leaves trips to sample again
     assert again["valid"].sum() >= first["valid"].sum()
     _, three = sample_wall_safe(

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import argument_parser, route_plans, solo, stored
-from mrdiff.envs.maze_nav import _DISTANCE_SCALE, _GOAL_SCALE, _OBS_BOUND, _to_robot_frame
+from mrdiff.envs.maze_nav import DISTANCE_SCALE, GOAL_SCALE, OBS_BOUND, to_robot_frame
 from mrdiff.maze import load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.sim.batch import BatchSim
@@ -77,16 +77,16 @@ def drive_with_policy(plans_xy: np.ndarray, maze_name: str, carrot: int) -> np.n
         )
         obs = np.concatenate(
             [
-                _to_robot_frame(goal - position, yaw) / _GOAL_SCALE,
-                _to_robot_frame(velocity, yaw) / sim.geometry.top_speed,
+                to_robot_frame(goal - position, yaw) / GOAL_SCALE,
+                to_robot_frame(velocity, yaw) / sim.geometry.top_speed,
                 maze.raycast(position, yaw[:, None] + angles, env.ray_range) / env.ray_range,
-                _to_robot_frame(waypoint - position, yaw) / env.lookahead,
-                (lengths[:, target] - s_car)[:, None] / _DISTANCE_SCALE,
+                to_robot_frame(waypoint - position, yaw) / env.lookahead,
+                (lengths[:, target] - s_car)[:, None] / DISTANCE_SCALE,
                 previous,
             ],
             axis=1,
         )
-        obs = np.clip(obs, -_OBS_BOUND, _OBS_BOUND).astype(np.float32)
+        obs = np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
         with torch.no_grad():
             actions = agent.act(torch.from_numpy(obs), deterministic=True).numpy().astype(float)
         previous = np.clip(actions, -1, 1)

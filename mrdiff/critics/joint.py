@@ -18,7 +18,7 @@ from torch import nn
 
 from mrdiff.critics.team import SetCritic
 from mrdiff.joint_state import joint_state, joint_state_dim
-from mrdiff.rl.ppo import _mlp
+from mrdiff.rl.ppo import mlp
 from mrdiff.sim.car import SimConfig
 
 __all__ = [
@@ -42,14 +42,14 @@ CONTROL_PERIOD = SimConfig().control_period
 class Critic(nn.Module):
     """V_phi: joint states [..., D] -> values [...], D = joint_state_dim(n_agents).
 
-    The layout is ActorCritic.critic's (the same `_mlp`), so its state dict loads as is.
+    The layout is ActorCritic.critic's (the same `mlp`), so its state dict loads as is.
     """
 
     def __init__(self, n_agents: int, *, hidden: int = 128):
         super().__init__()
         self.n_agents = n_agents
         self.state_dim = joint_state_dim(n_agents)
-        self.net = _mlp(self.state_dim, 1, hidden, out_gain=1.0)
+        self.net = mlp(self.state_dim, 1, hidden, out_gain=1.0)
 
     def check_team(self, n_robots: int) -> None:
         if n_robots != self.n_agents:

@@ -51,7 +51,7 @@ normal, pairs over 6.5 m apart) takes x86's slow path, for a basis of ~0."""
 class SetValueNet(nn.Module):
     """Flat padded team states [..., M * TEAM_FEATURES] -> values [..., 1].
 
-    The contract of `mrdiff.rl.ppo._mlp` (flat input, one output), so the PPO core trains it
+    The contract of `mrdiff.rl.ppo.mlp` (flat input, one output), so the PPO core trains it
     as the critic; M is any row count (a padded batch or one team).
     """
 

@@ -33,6 +33,8 @@ from mrdiff.maze import Maze
 
 __all__ = [
     "WallSafetyConfig",
+    "candidate_score",
+    "best_candidates",
     "sample_wall_safe",
     "held_out_trips",
     "held_out_quality",
@@ -165,14 +167,14 @@ class _Chained:
         return x0 - start
 
 
-def _score(validity: dict) -> np.ndarray:
+def candidate_score(validity: dict) -> np.ndarray:
     """A plan's rank among samples of its trip: valid first, then the most clearance."""
     return validity["clearance_m"] + np.where(validity["valid"], 1e3, 0.0)
 
 
-def _best(validity: dict, rows: int, k: int) -> np.ndarray:
-    """Index into [rows * k] of each row's best candidate (`_score`)."""
-    return (_score(validity).reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
+def best_candidates(validity: dict, rows: int, k: int) -> np.ndarray:
+    """Index into [rows * k] of each row's best candidate (`candidate_score`)."""
+    return (candidate_score(validity).reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
 
 
 def sample_wall_safe(
@@ -229,9 +231,9 @@ def sample_wall_safe(
         checked = plan_validity(
             fresh[..., :2], s, g, maze, route=np.tile(route[pending], k), **bounds
         )
-        keep = _best(checked, len(pending), k)
+        keep = best_candidates(checked, len(pending), k)
         # A later sample replaces an earlier one only when it is better (none is valid yet).
-        score = _score(checked)[keep]
+        score = candidate_score(checked)[keep]
         better = score > best_score[pending]
         plans[pending[better]] = fresh[keep[better]]
         attempt[pending[better]] = number + 1

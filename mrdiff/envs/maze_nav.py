@@ -43,10 +43,18 @@ from mrdiff.sim.batch import BatchSim
 from mrdiff.sim.car import ROBOT_RADIUS, SimConfig
 from mrdiff.sim.worlds import maze_world
 
-__all__ = ["MazeNavConfig", "MazeNavVecEnv", "MazeNavEnv"]
+__all__ = [
+    "MazeNavConfig",
+    "MazeNavVecEnv",
+    "MazeNavEnv",
+    "GOAL_SCALE",
+    "DISTANCE_SCALE",
+    "OBS_BOUND",
+    "to_robot_frame",
+]
 
-_GOAL_SCALE, _DISTANCE_SCALE = 10.0, 50.0
-_OBS_BOUND = 100.0  # far beyond any feature's range; finite so that checkers can sample it
+GOAL_SCALE, DISTANCE_SCALE = 10.0, 50.0
+OBS_BOUND = 100.0  # far beyond any feature's range; finite so that checkers can sample it
 
 
 @dataclass(frozen=True)
@@ -123,7 +131,7 @@ def _config(config: MazeNavConfig | None, overrides: dict) -> MazeNavConfig:
     return with_overrides(MazeNavConfig, config, overrides, what="MazeNav")
 
 
-def _to_robot_frame(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+def to_robot_frame(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """Rotate world vectors [M, 2] by -yaw [M]."""
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack(
@@ -142,7 +150,7 @@ class MazeNavVecEnv(VectorEnv):
         self.num_envs = num_envs
         self.sim = BatchSim(maze_world(self.maze, 1, cfg.sim), num_envs, 1, cfg.sim)
         self.single_observation_space = gym.spaces.Box(
-            -_OBS_BOUND, _OBS_BOUND, (cfg.obs_dim,), np.float32
+            -OBS_BOUND, OBS_BOUND, (cfg.obs_dim,), np.float32
         )
         low, high = np.full(2, -1.0, np.float32), np.full(2, 1.0, np.float32)
         self.single_action_space = gym.spaces.Box(low, high, dtype=np.float32)
@@ -268,16 +276,16 @@ class MazeNavVecEnv(VectorEnv):
         top_speed = self.sim.geometry.top_speed
         obs = np.concatenate(
             [
-                _to_robot_frame(self.goals - position, yaw) / _GOAL_SCALE,
-                _to_robot_frame(velocity, yaw) / top_speed,
+                to_robot_frame(self.goals - position, yaw) / GOAL_SCALE,
+                to_robot_frame(velocity, yaw) / top_speed,
                 ranges / cfg.ray_range,
-                _to_robot_frame(waypoint - position, yaw) / cfg.lookahead,
-                self._geodesic_distance(position, ids)[:, None] / _DISTANCE_SCALE,
+                to_robot_frame(waypoint - position, yaw) / cfg.lookahead,
+                self._geodesic_distance(position, ids)[:, None] / DISTANCE_SCALE,
                 self._prev_action,
             ],
             axis=1,
         )
-        return np.clip(obs, -_OBS_BOUND, _OBS_BOUND).astype(np.float32)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def close_extras(self, **kwargs) -> None:
         self._field = [None] * self.num_envs

@@ -35,6 +35,7 @@ __all__ = [
     "FormationRows",
     "TeamRows",
     "CriticKind",
+    "training_phases",
     "train_mappo",
     "evaluate_formation",
     "mappo_config_from_dict",
@@ -357,7 +358,7 @@ def _team_rows(config: MappoConfig, sizes: tuple[int, ...]) -> TeamRows:
     return rows
 
 
-def _phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
+def training_phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
     """(rows, PPO config) of each training phase: the warm-up, if any, then every size."""
     if not config.warmup_share or config.critic != "set":
         return [(rows, config.ppo)]
@@ -425,7 +426,7 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
             log(step, metrics)
 
     wall_seconds, global_step = 0.0, 0
-    for phase_rows, ppo in _phases(config, rows):
+    for phase_rows, ppo in training_phases(config, rows):
         phase_log = functools.partial(log_update, phase_rows, global_step)
         agent, summary = train_ppo(phase_rows, ppo, phase_log, agent=agent)
         wall_seconds += summary["wall_seconds"]

@@ -20,7 +20,17 @@ from torch import nn
 
 from mrdiff.numerics import torch_threads
 
-__all__ = ["PPOConfig", "ActorCritic", "RowEnv", "RowStep", "gae", "train_ppo", "LogFn"]
+__all__ = [
+    "PPOConfig",
+    "mlp",
+    "ActorCritic",
+    "RowEnv",
+    "RowStep",
+    "gae",
+    "normalised_advantages",
+    "train_ppo",
+    "LogFn",
+]
 
 LogFn = Callable[[int, dict], None]
 
@@ -76,7 +86,7 @@ class PPOConfig:
             raise ValueError("learning_rate and clip_coef must be positive")
 
 
-def _mlp(n_in: int, n_out: int, hidden: int, out_gain: float) -> nn.Sequential:
+def mlp(n_in: int, n_out: int, hidden: int, out_gain: float) -> nn.Sequential:
     layers = [nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()]
     layers.append(nn.Linear(hidden, n_out))
     for layer in layers:
@@ -106,9 +116,9 @@ class ActorCritic(nn.Module):
     ):
         super().__init__()
         self.obs_dim, self.critic_dim, self.act_dim = obs_dim, critic_dim, act_dim
-        self.actor_mean = _mlp(obs_dim, act_dim, hidden, out_gain=0.01)
+        self.actor_mean = mlp(obs_dim, act_dim, hidden, out_gain=0.01)
         self.actor_log_std = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
-        self.critic = critic if critic is not None else _mlp(critic_dim, 1, hidden, out_gain=1.0)
+        self.critic = critic if critic is not None else mlp(critic_dim, 1, hidden, out_gain=1.0)
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
         return self.critic(critic_obs).squeeze(-1)
@@ -179,7 +189,9 @@ def gae(
     return advantages, advantages + values
 
 
-def _normalised(advantages: torch.Tensor, groups: torch.Tensor | None = None) -> torch.Tensor:
+def normalised_advantages(
+    advantages: torch.Tensor, groups: torch.Tensor | None = None
+) -> torch.Tensor:
     """Advantages less their mean over their std, within each group (None: as a whole)."""
     if groups is None:
         return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
@@ -303,7 +315,9 @@ def _train(env: RowEnv, cfg: PPOConfig, log: LogFn, agent: ActorCritic | None):
                     clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
                 mb_adv = f_adv[mb]
                 if cfg.norm_adv:
-                    mb_adv = _normalised(mb_adv, None if f_groups is None else f_groups[mb])
+                    mb_adv = normalised_advantages(
+                        mb_adv, None if f_groups is None else f_groups[mb]
+                    )
                 pg_loss = torch.max(
                     -mb_adv * ratio,
                     -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef),
