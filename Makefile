@@ -69,14 +69,14 @@ problems: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
 	$(PY) -m pipeline.problem_sets --split $(SPLIT) $(if $(PROBLEMS_CONFIG),-c $(PROBLEMS_CONFIG))
 
-# The seed study (pipeline/seed_study.py): SEEDS retrained and planned, one run per seed on a
+# The seed study (pipeline/seed_runs.py): SEEDS retrained and planned, one run per seed on a
 # dask cluster (2 local workers, or $MRDIFF_DASK_SCHEDULER), then seed_study/summary.
 # SEED_PLANS: joint plans of every method per scenario and seed (empty: the profile's).
 SEEDS ?= 0,1,2,3,4
 SEED_PLANS ?=
 seed-study: install
 	mkdir -p $(DAGSTER_HOME) && touch $(DAGSTER_HOME)/dagster.yaml
-	$(PY) -m pipeline.seed_study --seeds $(SEEDS) -c $(PROFILE) $(if $(SEED_PLANS),--plans $(SEED_PLANS))
+	$(PY) -m pipeline.seed_runs --seeds $(SEEDS) -c $(PROFILE) $(if $(SEED_PLANS),--plans $(SEED_PLANS))
 
 # Dagster UI on http://127.0.0.1:3000 and MLflow UI on http://127.0.0.1:5000, same state;
 # once both answer, pipeline.ui prints the asset graph's and the runs table's direct URLs.

@@ -1,5 +1,5 @@
 load_from:
   - python_module: pipeline
   - python_module: pipeline.sweeps
-  - python_module: pipeline.seed_study
+  - python_module: pipeline.seed_runs
   - python_module: pipeline.problem_sets

@@ -117,7 +117,7 @@ def seed_study_executor(init_context) -> RunScopedDaskExecutor:
         if not address:
             raise dg.DagsterInvalidConfigError(
                 f"the seed study runs on a dask cluster: set ${SCHEDULER_ENV} to its scheduler "
-                "(python -m pipeline.seed_study starts one) or give execution.config.cluster",
+                "(python -m pipeline.seed_runs starts one) or give execution.config.cluster",
                 [],
                 None,
             )

@@ -7,7 +7,7 @@ from pipeline.definitions import defs
 
 
 def test_code_locations_load():
-    from pipeline.seed_study import defs as seed_study_defs
+    from pipeline.seed_runs import defs as seed_study_defs
     from pipeline.sweeps import defs as sweep_defs
 
     dg.Definitions.validate_loadable(defs)
@@ -27,7 +27,7 @@ def test_library_imports_neither_orchestrator_nor_tracker():
 
 
 def test_every_asset_says_what_it_is_who_owns_it_and_what_it_is_made_of():
-    from pipeline.seed_study import defs as seed_study_defs
+    from pipeline.seed_runs import defs as seed_study_defs
     from pipeline.sweeps import defs as sweep_defs
 
     for location in (defs, sweep_defs, seed_study_defs):

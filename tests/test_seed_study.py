@@ -22,7 +22,7 @@ from pipeline import home
 from pipeline.assets.seed_study import SEED_ASSETS, SeedEntry, check_one_profile
 from pipeline.lineage import PID_TAG
 from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster
-from pipeline.seed_study import study_run_config
+from pipeline.seed_runs import study_run_config
 from pipeline.storage import StoreError, load_latest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -106,7 +106,7 @@ def test_plans_below_one_is_refused_with_the_value():
         [
             sys.executable,
             "-m",
-            "pipeline.seed_study",
+            "pipeline.seed_runs",
             "--seeds",
             "0",
             "-c",
@@ -196,7 +196,7 @@ def tiny_study_profile(path):
 
 
 def run_study(env, profile, *extra):
-    command = [sys.executable, "-m", "pipeline.seed_study", "--seeds", "0,1", "-c", str(profile)]
+    command = [sys.executable, "-m", "pipeline.seed_runs", "--seeds", "0,1", "-c", str(profile)]
     done = subprocess.run(
         [*command, *extra], env=env, cwd=REPO, capture_output=True, text=True, timeout=600
     )

@@ -24,7 +24,7 @@ import psutil
 from benchmarks.common import argument_parser
 from pipeline.launch import materialize_command
 from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster
-from pipeline.seed_study import study
+from pipeline.seed_runs import study
 
 
 def use_home(path: Path) -> None:

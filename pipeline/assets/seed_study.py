@@ -184,7 +184,7 @@ def check_one_profile(seeds: dict[int, SeedEntry]) -> None:
         raise StoreError(
             f"seed_study partitions {sorted(odd)} were made with other settings than seed "
             f"{first} (stages {sorted({s for stages in odd.values() for s in stages})}); "
-            "materialise them again with the study's profile: python -m pipeline.seed_study "
+            "materialise them again with the study's profile: python -m pipeline.seed_runs "
             f"--seeds {','.join(map(str, sorted(odd)))} -c <the study's profile>"
         )
 
@@ -203,7 +203,7 @@ def seed_study_summary(context: dg.AssetExecutionContext, mlflow: MlflowTracking
     seeds = materialised_seeds(context.instance)
     if not seeds:
         raise StoreError(
-            "no seed_study partition has been materialised; run python -m pipeline.seed_study"
+            "no seed_study partition has been materialised; run python -m pipeline.seed_runs"
         )
     check_one_profile(seeds)  # before compute: a mixed study would average unlike runs
 

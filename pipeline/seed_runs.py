@@ -1,11 +1,11 @@
-"""The seed-study code location (`-m pipeline.seed_study`) and its driver.
+"""The seed-study code location (`-m pipeline.seed_runs`) and its driver.
 
 The seed study's partitions retrain models, so they live in their own location, like the
 lambda sweep: `make run`'s `--select '*'` of the main location never reaches them. Its steps
 run on a dask.distributed cluster (pipeline/seed_cluster.py); the instance, the store and
 MLflow are the main location's.
 
-`python -m pipeline.seed_study --seeds 0,1 -c configs/smoke.yaml` takes the profile's
+`python -m pipeline.seed_runs --seeds 0,1 -c configs/smoke.yaml` takes the profile's
 settings of diffusion_checkpoint, mappo_critic and guided_plans, materialises the shared
 upstream (`+trajectories`, a cache hit when it is there), registers the seeds as partitions,
 starts a local cluster of `--workers` single-threaded workers (or uses `--scheduler`),
@@ -47,7 +47,7 @@ defs = dg.Definitions(
 
 # Profile ops the seed study takes over: its stages under the seed_study/ prefix.
 PROFILE_OPS = ("diffusion_checkpoint", "mappo_critic", "guided_plans")
-LOCATION = "pipeline.seed_study"
+LOCATION = "pipeline.seed_runs"
 PARTITIONED = ",".join(a.key.to_user_string() for a in SEED_ASSETS)
 
 
