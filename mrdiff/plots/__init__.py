@@ -1,1 +1,1 @@
-"""Figures: the maze with plans, samples and values, and the cars' executed runs."""
+"""Matplotlib figures (no pyplot state): mazes, plans and results; the executed runs."""
