@@ -7,19 +7,19 @@ import numpy as np
 import pytest
 import torch
 
-from mrdiff.critic import Critic, critic_from_state, trajectory_value
+from mrdiff.critics.joint import Critic, critic_from_state, trajectory_value
+from mrdiff.critics.team import RBF_CENTRES, RBF_WIDTH, SetCritic
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv, grid_offsets
 from mrdiff.joint_state import TEAM_FEATURES, joint_state, pad_team, team_state
 from mrdiff.rl.mappo import (
     MappoConfig,
     TeamRows,
-    _phases,
     evaluate_formation,
     mappo_config_from_dict,
     policy_from_state,
     train_mappo,
+    training_phases,
 )
-from mrdiff.set_critic import RBF_CENTRES, RBF_WIDTH, SetCritic
 
 
 def random_team(n: int, seed: int = 0):
@@ -254,7 +254,7 @@ def test_a_warm_up_trains_its_sizes_first_then_every_size(trained):
     plain = trained["critic_state_dict"]
     assert not torch.equal(trained_apart, torch.cat([v.flatten() for v in plain.values()]))
     # The joint critic trains its one team size throughout: the warm-up does not apply.
-    (only_phase,) = _phases(dataclasses.replace(config, critic="joint"), rows="the rows")
+    (only_phase,) = training_phases(dataclasses.replace(config, critic="joint"), rows="the rows")
     assert only_phase == ("the rows", config.ppo)
 
 

@@ -33,11 +33,11 @@ from mrdiff.coordination.retiming import (
     points_along,
     retime_robots,
 )
+from mrdiff.evaluation.metrics import pair_step_distances
+from mrdiff.evaluation.success import SuccessCriterion, joint_success
+from mrdiff.evaluation.validity import segment_clearance
 from mrdiff.maze import Maze
-from mrdiff.metrics import pair_step_distances
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.success import SuccessCriterion, joint_success
-from mrdiff.validity import segment_clearance
 
 __all__ = ["GridPlannerConfig", "GridPlanError", "plan_on_grid", "free_cells"]
 

@@ -1,15 +1,15 @@
 """The value term: V(X) of the joint plan under the MAPPO critic, the paper's guide.
 
-V(X) = mean_t V_phi(joint_state(p_t, v_t, target, offsets)) (`mrdiff.critic.trajectory_value`,
-the joint state the formation env's `state()` gives the critic in training), summed over
-repeats; ascent raises it.
+V(X) = mean_t V_phi(joint_state(p_t, v_t, target, offsets))
+(`mrdiff.critics.joint.trajectory_value`, the joint state the formation env's `state()` gives
+the critic in training), summed over repeats; ascent raises it.
 """
 
 from __future__ import annotations
 
 import torch
 
-from mrdiff.critic import AnyCritic, trajectory_value
+from mrdiff.critics.joint import AnyCritic, trajectory_value
 
 __all__ = ["ValueTerm"]
 

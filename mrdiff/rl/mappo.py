@@ -6,7 +6,7 @@ actor is shared, the id lets it tell the formation places apart); the critic see
 joint state of the copy, the same for every agent of that copy, so V is one scalar per
 joint state. Every row gets the team reward.
 
-With `critic = "set"` (any team size) the critic is the set critic of mrdiff/set_critic.py and
+With `critic = "set"` (any team size) the critic is the set critic of mrdiff/critics/team.py and
 `TeamRows` trains it on teams of every size in `team_sizes` at once: one env per size,
 each size with the same number of copies. The actor then observes its k nearest
 neighbours instead of every robot and no agent id, so one actor fits every team size; the
@@ -23,11 +23,11 @@ from typing import Literal, get_args
 import numpy as np
 import torch
 
+from mrdiff.critics.team import SetValueNet
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
 from mrdiff.numerics import torch_threads
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
-from mrdiff.set_critic import SetValueNet
 from mrdiff.sim.car import SimConfig
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "FormationRows",
     "TeamRows",
     "CriticKind",
+    "training_phases",
     "train_mappo",
     "evaluate_formation",
     "mappo_config_from_dict",
@@ -357,7 +358,7 @@ def _team_rows(config: MappoConfig, sizes: tuple[int, ...]) -> TeamRows:
     return rows
 
 
-def _phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
+def training_phases(config: MappoConfig, rows) -> list[tuple[object, PPOConfig]]:
     """(rows, PPO config) of each training phase: the warm-up, if any, then every size."""
     if not config.warmup_share or config.critic != "set":
         return [(rows, config.ppo)]
@@ -425,7 +426,7 @@ def train_mappo(config: MappoConfig, log: LogFn | None = None) -> dict:
             log(step, metrics)
 
     wall_seconds, global_step = 0.0, 0
-    for phase_rows, ppo in _phases(config, rows):
+    for phase_rows, ppo in training_phases(config, rows):
         phase_log = functools.partial(log_update, phase_rows, global_step)
         agent, summary = train_ppo(phase_rows, ppo, phase_log, agent=agent)
         wall_seconds += summary["wall_seconds"]

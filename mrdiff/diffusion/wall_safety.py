@@ -21,18 +21,20 @@ import torch
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.envs.maze_nav import MazeNavConfig
-from mrdiff.guidance import GuidanceConfig, JointGuide
-from mrdiff.maze import Maze
-from mrdiff.metrics import max_plan_step, plan_quality
-from mrdiff.validity import (
+from mrdiff.evaluation.metrics import max_plan_step, plan_quality
+from mrdiff.evaluation.validity import (
     body_route_length,
     check_free_point,
     plan_validity,
     validity_summary,
 )
+from mrdiff.guidance import GuidanceConfig, JointGuide
+from mrdiff.maze import Maze
 
 __all__ = [
     "WallSafetyConfig",
+    "candidate_score",
+    "best_candidates",
     "sample_wall_safe",
     "held_out_trips",
     "held_out_quality",
@@ -165,14 +167,14 @@ class _Chained:
         return x0 - start
 
 
-def _score(validity: dict) -> np.ndarray:
+def candidate_score(validity: dict) -> np.ndarray:
     """A plan's rank among samples of its trip: valid first, then the most clearance."""
     return validity["clearance_m"] + np.where(validity["valid"], 1e3, 0.0)
 
 
-def _best(validity: dict, rows: int, k: int) -> np.ndarray:
-    """Index into [rows * k] of each row's best candidate (`_score`)."""
-    return (_score(validity).reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
+def best_candidates(validity: dict, rows: int, k: int) -> np.ndarray:
+    """Index into [rows * k] of each row's best candidate (`candidate_score`)."""
+    return (candidate_score(validity).reshape(k, rows).argmax(axis=0) * rows) + np.arange(rows)
 
 
 def sample_wall_safe(
@@ -229,9 +231,9 @@ def sample_wall_safe(
         checked = plan_validity(
             fresh[..., :2], s, g, maze, route=np.tile(route[pending], k), **bounds
         )
-        keep = _best(checked, len(pending), k)
+        keep = best_candidates(checked, len(pending), k)
         # A later sample replaces an earlier one only when it is better (none is valid yet).
-        score = _score(checked)[keep]
+        score = candidate_score(checked)[keep]
         better = score > best_score[pending]
         plans[pending[better]] = fresh[keep[better]]
         attempt[pending[better]] = number + 1

@@ -1,0 +1,1 @@
+"""Matplotlib figures (no pyplot state): mazes, plans and results; the executed runs."""
