@@ -35,11 +35,11 @@ import pyarrow as pa
 import torch
 import yaml
 
-from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
 from mrdiff.critics.joint import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
+from mrdiff.evaluation.collisions import joint_conflicts
 from mrdiff.evaluation.validity import check_free_point
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
@@ -321,7 +321,7 @@ class PlanningConfig:
     joint plans")."""
     attempts: int = 3
     """Samples a joint plan of `retried_methods` may take: a plan that is not collision-free
-    (`mrdiff.coordination.collisions.joint_conflicts`) is sampled again from fresh noise,
+    (`mrdiff.evaluation.collisions.joint_conflicts`) is sampled again from fresh noise,
     up to this many samples in all, and the last is kept; its plan seconds count every
     attempt (MMD scores a trial by the collision-free plan found within its time limit).
     1: a single sample."""

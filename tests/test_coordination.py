@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 import torch
 
-from mrdiff.coordination.collisions import joint_conflicts
 from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, path_order, retime
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.evaluation.collisions import joint_conflicts
 from mrdiff.evaluation.metrics import pair_step_distances
 from mrdiff.evaluation.plans import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.evaluation.stats import wilson_interval

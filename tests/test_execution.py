@@ -1,5 +1,5 @@
 """Executing plans in MuJoCo: the pure-pursuit follower, contact counting, the plan-table
-checks and the execution metrics (mrdiff/sim/follow.py, mrdiff/sim/execute.py)."""
+checks and the execution metrics (mrdiff/sim/follow.py, mrdiff/evaluation/execution.py)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mrdiff.evaluation.metrics import interference
-from mrdiff.maze import Maze
-from mrdiff.sim.car import SimConfig, car_geometry
-from mrdiff.sim.execute import (
+from mrdiff.evaluation.execution import (
     ContactSim,
     ExecutionConfig,
     PlanTableError,
@@ -23,6 +20,9 @@ from mrdiff.sim.execute import (
     execution_summary,
     paired_delta,
 )
+from mrdiff.evaluation.metrics import interference
+from mrdiff.maze import Maze
+from mrdiff.sim.car import SimConfig, car_geometry
 from mrdiff.sim.follow import FollowerConfig, PurePursuit, plan_headings
 from mrdiff.sim.worlds import maze_world
 

@@ -6,8 +6,8 @@ import torch
 from tiny_profile import TINY_OPS
 
 from mrdiff.diffusion.model import from_checkpoint
-from mrdiff.diffusion.wall_safety import WallSafetyConfig
 from mrdiff.evaluation.metrics import max_plan_step
+from mrdiff.guidance.wall_safety import WallSafetyConfig
 from pipeline.assets.diffusion import (
     DiffusionCheckConfig,
     WallSafetyFields,

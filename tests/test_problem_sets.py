@@ -20,13 +20,13 @@ from mrdiff.coordination.grid_planner import (
 from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, plan_with_model
 from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
+from mrdiff.evaluation.execution import joint_runs
 from mrdiff.evaluation.success import joint_success
 from mrdiff.evaluation.validity import body_route_length, segment_clearance
 from mrdiff.guidance.conflict import conflict_cost
 from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.maze import Maze, load_maze
 from mrdiff.scenarios.problem_sets import ProblemError, ProblemSetConfig, problem_set, split_sets
-from mrdiff.sim.execute import joint_runs
 
 OPEN = Maze.from_yaml_text("name: open\narena: [-6, -6, 6, 6]\nwalls: []\n")
 

@@ -4,13 +4,7 @@ import torch
 
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
-from mrdiff.diffusion.wall_safety import (
-    FreeSpaceProjection,
-    WallSafetyConfig,
-    best_candidates,
-    candidate_score,
-    sample_wall_safe,
-)
+from mrdiff.evaluation.execution import drive_single_plans
 from mrdiff.evaluation.validity import (
     PairSetConfig,
     body_route_length,
@@ -20,10 +14,16 @@ from mrdiff.evaluation.validity import (
     segment_clearance,
     validity_summary,
 )
+from mrdiff.guidance.wall_safety import (
+    FreeSpaceProjection,
+    WallSafetyConfig,
+    best_candidates,
+    candidate_score,
+    sample_wall_safe,
+)
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import Scenario, ScenarioError
 from mrdiff.sim.car import ROBOT_RADIUS
-from mrdiff.sim.execute import drive_single_plans
 
 R = ROBOT_RADIUS
 

@@ -18,7 +18,7 @@ import json
 import time
 
 from benchmarks.common import HORIZON, argument_parser, route_plans, solo, stored
-from mrdiff.sim.execute import ExecutionConfig, execute_plans, execution_metrics
+from mrdiff.evaluation.execution import ExecutionConfig, execute_plans, execution_metrics
 
 
 def main() -> None:

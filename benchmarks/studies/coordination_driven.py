@@ -3,7 +3,8 @@
 On the latest diffusion_checkpoint and mappo_critic of the mrdiff home (`make run`), with the
 profile's settings (configs/paper.yaml's guided_plans): --repeats joint plans per scenario
 and method (one batch, seed --seed), their collision-free share, and the same plans driven by
-the cars (`mrdiff.sim.execute.execute_plans`, all cars of a joint plan in one MuJoCo world):
+the cars (`mrdiff.evaluation.execution.execute_plans`, all cars of a joint plan in one MuJoCo
+world):
 car-car and car-wall contact in percent of robot-timesteps, the share of cars at their goal
 and the mean tracking error. Meant for choosing a method on the validation scenarios by what
 the cars do as well as by the plans.
@@ -26,9 +27,9 @@ from benchmarks.common import (
     planning_profile,
     with_attempts,
 )
+from mrdiff.evaluation.execution import execute_plans, execution_metrics
 from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.planning import METHODS, load_scenario, plan_scenario
-from mrdiff.sim.execute import execute_plans, execution_metrics
 
 
 def main() -> None:

@@ -25,7 +25,7 @@ import torch
 from benchmarks.common import diffusion_stage, stored
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.diffusion.training import trajectory_array
-from mrdiff.diffusion.wall_safety import held_out_quality
+from mrdiff.guidance.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
 
 LEVELS = (0, 10, 30, 60, 100, 150, 200, 255)

@@ -24,7 +24,7 @@ import torch
 
 from benchmarks.common import argument_parser, stored, with_smoothing
 from mrdiff.diffusion.model import TrajectoryDiffusion
-from mrdiff.diffusion.wall_safety import held_out_quality
+from mrdiff.guidance.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
 
 

@@ -28,7 +28,7 @@ import yaml
 from benchmarks.common import diffusion_stage, stored
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint
 from mrdiff.diffusion.training import train_diffusion
-from mrdiff.diffusion.wall_safety import held_out_quality
+from mrdiff.guidance.wall_safety import held_out_quality
 from mrdiff.maze import load_maze
 
 

@@ -6,7 +6,7 @@ to follow a plan it is given the plan instead: its "goal" is a carrot, the plan'
 waypoint the plan's point `lookahead` metres along the plan from the car, its geodesic
 distance the distance along the plan to the carrot. Every car drives alone in the maze (no
 other car), so only the tracker differs; pure pursuit runs on the same plans through
-`mrdiff.sim.execute.execute_plans`. Prints mean / max tracking error and goal reach per
+`mrdiff.evaluation.execution.execute_plans`. Prints mean / max tracking error and goal reach per
 tracker and one JSON line.
 
 Run (after the pipeline made a single_agent_policy in $DAGSTER_HOME):
@@ -23,10 +23,10 @@ import torch
 
 from benchmarks.common import argument_parser, route_plans, solo, stored
 from mrdiff.envs.maze_nav import DISTANCE_SCALE, GOAL_SCALE, OBS_BOUND, to_robot_frame
+from mrdiff.evaluation.execution import ExecutionConfig, execute_plans
 from mrdiff.maze import load_maze
 from mrdiff.rl.maze_policy import policy_from_state
 from mrdiff.sim.batch import BatchSim
-from mrdiff.sim.execute import ExecutionConfig, execute_plans
 from mrdiff.sim.follow import plan_headings
 from mrdiff.sim.worlds import maze_world
 

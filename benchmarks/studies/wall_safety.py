@@ -25,10 +25,10 @@ import json
 import yaml
 
 from benchmarks.common import TRIPS, argument_parser, cpu_name, stored, with_smoothing
-from mrdiff.diffusion.wall_safety import WallSafetyConfig, sample_wall_safe
+from mrdiff.evaluation.execution import ExecutionConfig, drive_single_plans
 from mrdiff.evaluation.validity import PairSetConfig, pair_set, share, validity_summary
+from mrdiff.guidance.wall_safety import WallSafetyConfig, sample_wall_safe
 from mrdiff.maze import load_maze
-from mrdiff.sim.execute import ExecutionConfig, drive_single_plans
 from mrdiff.sim.follow import FollowerConfig
 from mrdiff.sim.limits import car_dynamics
 

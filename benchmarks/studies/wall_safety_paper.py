@@ -21,11 +21,11 @@ import numpy as np
 import torch
 
 from benchmarks.common import argument_parser, latest_models
-from mrdiff.diffusion.wall_safety import WallSafetyConfig
 from mrdiff.evaluation.metrics import interference
 from mrdiff.evaluation.stats import paired_comparison
 from mrdiff.evaluation.validity import plan_validity
 from mrdiff.guidance import JointGuide
+from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import load_maze
 from mrdiff.planning import PlanningConfig, load_scenario
 

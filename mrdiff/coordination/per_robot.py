@@ -1,6 +1,6 @@
 """Joint plans for per-robot problems from the single-robot diffusion model.
 
-Each robot's path is sampled with the wall-safe sampler's wall cost (`mrdiff.diffusion.wall_safety`)
+Each robot's path is sampled with the wall-safe sampler's wall cost (`mrdiff.guidance.wall_safety`)
 and a place term (off the other robots' starts and goals, where they stand still, so that the
 paths can be timed in any order); a path that is not wall-safe is drawn again, up to the
 sampler's attempts. The paths are then timed within the car's acceleration limits, longest
@@ -23,13 +23,13 @@ from scipy.spatial import cKDTree
 
 from mrdiff.coordination.retiming import RetimingConfig, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
-from mrdiff.diffusion.wall_safety import WallSafetyConfig
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
 from mrdiff.evaluation.validity import plan_validity
 from mrdiff.guidance.clearance import ClearanceTerm
 from mrdiff.guidance.conflict import ConflictTerm
 from mrdiff.guidance.guide import Guide
 from mrdiff.guidance.place import OthersPlacesTerm
+from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import Maze
 
 __all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]

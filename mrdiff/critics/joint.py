@@ -16,9 +16,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from mrdiff.critics.networks import mlp
 from mrdiff.critics.team import SetCritic
 from mrdiff.joint_state import joint_state, joint_state_dim
-from mrdiff.rl.ppo import mlp
 from mrdiff.sim.car import SimConfig
 
 __all__ = [

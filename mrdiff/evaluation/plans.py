@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from mrdiff.coordination.collisions import joint_conflicts
+from mrdiff.evaluation.collisions import joint_conflicts
 from mrdiff.evaluation.metrics import interference, step_ratios
 from mrdiff.evaluation.stats import paired_comparison, wilson_interval
 from mrdiff.evaluation.success import FAILURE_REASONS, joint_success

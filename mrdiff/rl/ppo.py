@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from mrdiff.critics.networks import mlp
 from mrdiff.numerics import torch_threads
 
 __all__ = [
@@ -84,17 +85,6 @@ class PPOConfig:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
         if self.learning_rate <= 0 or self.clip_coef <= 0:
             raise ValueError("learning_rate and clip_coef must be positive")
-
-
-def mlp(n_in: int, n_out: int, hidden: int, out_gain: float) -> nn.Sequential:
-    layers = [nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()]
-    layers.append(nn.Linear(hidden, n_out))
-    for layer in layers:
-        if isinstance(layer, nn.Linear):
-            nn.init.orthogonal_(layer.weight, np.sqrt(2))
-            nn.init.zeros_(layer.bias)
-    nn.init.orthogonal_(layers[-1].weight, out_gain)
-    return nn.Sequential(*layers)
 
 
 class ActorCritic(nn.Module):

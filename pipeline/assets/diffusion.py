@@ -9,13 +9,13 @@ from pydantic import Field
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint
 from mrdiff.diffusion.training import train_diffusion
 from mrdiff.diffusion.unet import check_horizon
-from mrdiff.diffusion.wall_safety import (
+from mrdiff.evaluation.metrics import max_plan_step
+from mrdiff.guidance.wall_safety import (
     WallSafetyConfig,
     held_out_quality,
     held_out_trips,
     held_out_validity,
 )
-from mrdiff.evaluation.metrics import max_plan_step
 from mrdiff.plots.maps import plot_curve, plot_plans
 from mrdiff.sim.limits import car_dynamics
 from pipeline.assets.single_agent import trajectories

@@ -12,17 +12,17 @@ import numpy as np
 import pandas as pd
 from pydantic import Field
 
-from mrdiff.maze import load_maze
-from mrdiff.planning import BEST_METHOD
-from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
-from mrdiff.sim.car import SimConfig
-from mrdiff.sim.execute import (
+from mrdiff.evaluation.execution import (
     ExecutionConfig,
     check_plan_table,
     execute_plans,
     execution_metrics,
     execution_summary,
 )
+from mrdiff.maze import load_maze
+from mrdiff.planning import BEST_METHOD
+from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
+from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig
 from pipeline.assets.planning import guided_plans, metric_table
 from pipeline.defaults import library_field

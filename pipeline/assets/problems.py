@@ -25,10 +25,10 @@ from mrdiff.coordination.compare import (
 from mrdiff.coordination.grid_planner import GridPlannerConfig
 from mrdiff.coordination.per_robot import ModelPlannerConfig
 from mrdiff.diffusion.model import from_checkpoint
+from mrdiff.evaluation.execution import joint_runs
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
-from mrdiff.sim.execute import joint_runs
 from pipeline.edge import EdgeConfig, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
