@@ -17,7 +17,12 @@ from mrdiff.coordination.grid_planner import (
     shortcut_path,
     waypoint_arcs,
 )
-from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, plan_with_model
+from mrdiff.coordination.per_robot import (
+    ModelPlannerConfig,
+    blockers,
+    plan_with_model,
+    sample_paths,
+)
 from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.evaluation.execution import joint_runs
@@ -167,6 +172,16 @@ def test_the_model_planner_returns_a_judged_plan_from_each_start_to_its_goal():
     assert again == result.verdict
     with pytest.raises(ValueError, match="rounds must be >= 1, got 0"):
         ModelPlannerConfig(rounds=0)
+    with pytest.raises(ValueError, match="sampling_steps must be None or >= 1, got 0"):
+        ModelPlannerConfig(sampling_steps=0)
+    # Steps past the model's 8 are all of them; fewer respace the sampler.
+    every = sample_paths(
+        model, starts, goals, OPEN, ModelPlannerConfig(sampling_steps=None), seed=1
+    )
+    past = sample_paths(model, starts, goals, OPEN, ModelPlannerConfig(sampling_steps=9), seed=1)
+    fewer = sample_paths(model, starts, goals, OPEN, ModelPlannerConfig(sampling_steps=4), seed=1)
+    np.testing.assert_array_equal(every, past)
+    assert not np.allclose(every, fewer)
 
 
 def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell():

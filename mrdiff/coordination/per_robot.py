@@ -66,9 +66,10 @@ class ModelPlannerConfig:
         default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
     )
     """The timing of the paths (kind "accel": within the car's limits)."""
-    sampling_steps: int | None = None
-    """DDPM steps of each path, evenly spaced over the model's (respaced); None: all of
-    them."""
+    sampling_steps: int | None = 64
+    """DDPM steps of each path, evenly spaced over the model's (respaced), or all of the
+    model's when it has no more; None: all of them. 64 gave the same verdicts as 256 on the
+    validation problems tried, 2-4 times faster."""
     rounds: int = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
     criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
@@ -145,6 +146,9 @@ def sample_paths(
     samples."""
     robots = np.arange(len(starts)) if robots is None else np.asarray(robots, dtype=int)
     guidance = config.wall_safety.guidance()
+    steps = config.sampling_steps
+    if steps is not None and steps >= model.config.n_steps:
+        steps = None
     paths = np.empty((len(robots), model.horizon, 2))
     pending = np.arange(len(robots))
     for number in range(config.wall_safety.attempts):
@@ -165,7 +169,7 @@ def sample_paths(
             torch.as_tensor(goals[chosen], dtype=torch.float32),
             seed=draw,
             guide=Guide(model, guidance, terms, n_robots=1),
-            steps=config.sampling_steps,
+            steps=steps,
         ).numpy()[..., :2]
         paths[pending] = fresh
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]

@@ -29,6 +29,7 @@ from mrdiff.evaluation.execution import joint_runs
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
+from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -50,18 +51,16 @@ class ProblemPlansConfig(EdgeConfig):
     count: int = Field(
         0, ge=0, description="Plan the first COUNT problems of the set (0: all of them)."
     )
-    time_limit: float = Field(
-        60.0, gt=0, description="Seconds a joint plan may take, every attempt counted."
-    )
-    rounds: int = Field(
-        8, ge=1, description="Rounds of fresh paths the model planner gives robots at fault."
-    )
-    grid_solver: str = Field("lacam", description="The pymapf solver of the grid planner.")
+    # Defaults and descriptions are the planners' configs' (pipeline/defaults.py).
+    time_limit: float = library_field(SuccessCriterion, "time_limit", gt=0)
+    rounds: int = library_field(ModelPlannerConfig, "rounds", ge=1)
+    sampling_steps: int | None = library_field(ModelPlannerConfig, "sampling_steps", ge=1)
+    grid_solver: str = library_field(GridPlannerConfig, "solver")
     seed: int = Field(0, description="Seed of the model planner's noise.")
 
 
 @dg.asset(
-    code_version="1",
+    code_version="2",
     group_name=GROUP,
     partitions_def=PROBLEM_SETS,
     kinds={"pytorch", "parquet", "mlflow"},
@@ -78,7 +77,9 @@ def problem_plans(
     problems = problem_set(problem_config, maze)[: config.count or None]
     criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
     model_config = config.library(
-        lambda: ModelPlannerConfig(rounds=config.rounds, criterion=criterion)
+        lambda: ModelPlannerConfig(
+            rounds=config.rounds, sampling_steps=config.sampling_steps, criterion=criterion
+        )
     )
     grid_config = config.library(
         lambda: GridPlannerConfig(solver=config.grid_solver, criterion=criterion)
@@ -106,9 +107,7 @@ def problem_plans(
 class ProblemTableConfig(EdgeConfig):
     OP: ClassVar[str] = "problem_table"
 
-    time_limit: float = Field(
-        60.0, gt=0, description="Seconds a joint plan may take to count as found."
-    )
+    time_limit: float = library_field(SuccessCriterion, "time_limit", gt=0)
 
 
 @dg.asset(
