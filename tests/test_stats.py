@@ -83,7 +83,8 @@ def test_summary_carries_the_paired_measures_of_each_method():
 
 
 def test_the_guidance_check_needs_every_method_to_drop_enough_and_outside_the_noise():
-    from pipeline.assets.planning import InterferenceCheckConfig, guidance_verdict
+    from mrdiff.evaluation.plans import guidance_verdict
+    from pipeline.assets.planning import InterferenceCheckConfig
 
     repeats = np.arange(10)
     base = 60 + 0.5 * np.sin(repeats)
@@ -96,15 +97,17 @@ def test_the_guidance_check_needs_every_method_to_drop_enough_and_outside_the_no
         },
     )
     summary = summarise(metrics)
-    passed, meta = guidance_verdict(summary, InterferenceCheckConfig(methods=["guided"]))
+
+    def verdict(config):
+        return guidance_verdict(summary, config.methods, config.min_reduction, config.outside_noise)
+
+    passed, meta = verdict(InterferenceCheckConfig(methods=["guided"]))
     assert passed and meta["r_agent_delta"] == {"paper.guided": pytest.approx(-20.0)}
-    both = InterferenceCheckConfig()
-    assert not guidance_verdict(summary, both)[0]  # guided_clearance drops 1 point
-    reporting = InterferenceCheckConfig(min_reduction=-100, outside_noise=False)
-    assert guidance_verdict(summary, reporting)[0]
+    assert not verdict(InterferenceCheckConfig())[0]  # guided_clearance drops 1 point
+    assert verdict(InterferenceCheckConfig(min_reduction=-100, outside_noise=False))[0]
     # Only 1 point below the threshold, but inside the noise: refused while outside_noise.
     lenient = InterferenceCheckConfig(min_reduction=0.5)
-    low, high = guidance_verdict(summary, lenient)[1]["r_agent_ci95"]["paper.guided_clearance"]
-    assert low < 0 < high and not guidance_verdict(summary, lenient)[0]
+    low, high = verdict(lenient)[1]["r_agent_ci95"]["paper.guided_clearance"]
+    assert low < 0 < high and not verdict(lenient)[0]
     with pytest.raises(ValueError, match=r"unknown guided methods \['baseline'\]"):
         InterferenceCheckConfig(methods=["baseline"])

@@ -205,3 +205,31 @@ def choose_guidance_scale(summary: pd.DataFrame, *, max_obs_rise: float) -> floa
         return 0.0
     ranked = drops.reset_index().sort_values(["r_agent_delta", "guidance_scale"])
     return float(ranked.iloc[0].guidance_scale)
+
+
+def guidance_verdict(
+    summary: pd.DataFrame, methods: list[str], min_reduction: float, outside_noise: bool
+) -> tuple[bool, dict]:
+    """Whether, on every scenario of `summarise`'s rows, each of methods lowers the mean
+    R_agent below the baseline's by min_reduction points (and, when outside_noise, with its
+    paired interval below 0); with the deltas and intervals behind it."""
+    rows = summary.set_index(["scenario", "method"])
+    deltas, intervals = {}, {}
+    for name in summary.scenario.unique():
+        for method in methods:
+            if (name, method) in rows.index and (name, "baseline") in rows.index:
+                row = rows.loc[(name, method)]
+                deltas[f"{name}.{method}"] = float(row.r_agent_delta)
+                intervals[f"{name}.{method}"] = [
+                    float(row.r_agent_ci_low),
+                    float(row.r_agent_ci_high),
+                ]
+    large = all(d <= -min_reduction for d in deltas.values())
+    clear = all(high < 0 for _, high in intervals.values()) or not outside_noise
+    metadata = {
+        "r_agent_delta": deltas,
+        "r_agent_ci95": intervals,
+        "min_reduction": min_reduction,
+        "outside_noise": outside_noise,
+    }
+    return bool(deltas) and large and clear, metadata

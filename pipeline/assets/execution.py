@@ -19,6 +19,7 @@ from mrdiff.evaluation.execution import (
     execution_metrics,
     execution_summary,
 )
+from mrdiff.evaluation.reports import execution_summary_markdown, execution_summary_numbers
 from mrdiff.maze import load_maze
 from mrdiff.planning import BEST_METHOD
 from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
@@ -190,29 +191,6 @@ def _with_gif_link(output: dg.Output, mlflow: MlflowTracking, gifs: dict[str, by
         return dg.Output(output.value, data_version=output.data_version, metadata=metadata)
 
 
-def summary_markdown(summary: pd.DataFrame) -> str:
-    """Planned and executed side by side per scenario and method (mean +- std over repeats),
-    with the paired difference to the baseline in car-contact share (95 % t interval)."""
-    lines = [
-        "| scenario | method | R_agent % planned | executed | R_obs % planned | executed | "
-        "car-car contact % | vs baseline | car-wall contact % | at goal % | tracking m mean | "
-        "max | flipped |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in summary.itertuples():
-        lines.append(
-            f"| {r.scenario} | {r.method} | {r.r_agent_planned_mean:.1f} +- "
-            f"{r.r_agent_planned_std:.1f} | {r.r_agent_mean:.1f} +- {r.r_agent_std:.1f} "
-            f"| {r.r_obs_planned_mean:.1f} | {r.r_obs_mean:.1f} "
-            f"| {r.car_contact_pct_mean:.1f} +- {r.car_contact_pct_std:.1f} "
-            f"| {r.car_contact_pct_delta:+.1f} +- {r.car_contact_pct_delta_ci95:.1f} "
-            f"| {r.wall_contact_pct_mean:.1f} | {r.goal_reach_pct_mean:.0f} "
-            f"| {r.tracking_error_mean_m_mean:.2f} | {r.tracking_error_max_m_mean:.2f} "
-            f"| {r.flipped_cars_mean:.1f} |"
-        )
-    return "\n".join(lines)
-
-
 @dg.asset(
     code_version="2",
     owners=["team:mrdiff"],
@@ -232,11 +210,7 @@ def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -
         planned["repeat"] = planned["repeat"].astype(int)
         table = executed.merge(planned, on=["scenario", "method", "repeat"], how="left")
         summary = execution_summary(table)
-        flat = {}
-        for row in summary.itertuples():
-            for name in ("r_agent", "car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
-                flat[f"{row.scenario}.{row.method}.{name}_mean"] = getattr(row, f"{name}_mean")
-            flat[f"{row.scenario}.{row.method}.car_contact_pct_delta"] = row.car_contact_pct_delta
+        flat = execution_summary_numbers(summary)
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"execution_{name}": plot_planned_vs_executed(
@@ -248,7 +222,7 @@ def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -
             value=table,
             metadata={k: v for k, v in flat.items() if np.isfinite(v)},
             figures=figures,
-            tables={"summary": summary_markdown(summary)},
+            tables={"summary": execution_summary_markdown(summary)},
         )
 
     return materialize(context, mlflow, config={}, compute=compute)

@@ -12,7 +12,14 @@ from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.metrics import RHO_AGENT
-from mrdiff.evaluation.plans import evaluate_plans, joint_positions, success_rates, summarise
+from mrdiff.evaluation.plans import (
+    evaluate_plans,
+    guidance_verdict,
+    joint_positions,
+    success_rates,
+    summarise,
+)
+from mrdiff.evaluation.reports import metric_summary_markdown, metric_summary_numbers
 from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import (
@@ -261,43 +268,6 @@ def critic_fitting(stored: dict, scenarios: list[Scenario], op: str):
     return critic
 
 
-def _paired(row, name: str) -> str:
-    """'[low, high], p' of a method's delta to the baseline; '' for the baseline itself."""
-    low = getattr(row, f"{name}_ci_low")
-    if row.method == "baseline" or not np.isfinite(low):
-        return ""
-    return (
-        f"[{low:+.1f}, {getattr(row, f'{name}_ci_high'):+.1f}], p {getattr(row, f'{name}_p'):.3f}"
-    )
-
-
-def summary_markdown(summary) -> str:
-    """The mean +- std per scenario and method, with the delta to the scenario's baseline,
-    its 95 % paired bootstrap interval and signed-rank p-value."""
-    lines = [
-        "| scenario | method | collision-free % [95 % Wilson] | first sample % | R_agent % "
-        "| delta | 95 % CI, p | relative | R_obs % | delta | 95 % CI, p | goal error m "
-        "| min separation m | path m | largest step m, ratio | plan s (most) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for row in summary.itertuples():
-        success = (
-            f"{100 * row.success:.0f} [{100 * row.success_low:.0f}, "
-            f"{100 * row.success_high:.0f}] of {row.plans}"
-        )
-        lines.append(
-            f"| {row.scenario} | {row.method} | {success} | {100 * row.first_success:.0f} "
-            f"| {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
-            f"| {row.r_agent_delta:+.1f} | {_paired(row, 'r_agent')} | {row.r_agent_relative:+.0%} "
-            f"| {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
-            f"| {row.r_obs_delta:+.1f} | {_paired(row, 'r_obs')} | {row.goal_error_m_mean:.1e} "
-            f"| {row.min_separation_m_mean:.2f} | {row.path_length_m_mean:.1f} "
-            f"| {row.max_step_m:.2f}, {row.max_step_ratio:.1f} "
-            f"| {row.plan_seconds_mean:.1f} ({row.plan_seconds_max:.1f}) |"
-        )
-    return "\n".join(lines)
-
-
 @dg.asset(
     code_version="5",  # 5: the strict criterion's verdict and failures by reason
     owners=["team:mrdiff"],
@@ -311,19 +281,7 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
     def compute(log):
         metrics = evaluate_plans(load_upstream(context, "guided_plans"))
         summary = summarise(metrics)
-        flat = {}
-        for row in summary.itertuples():
-            for name in ("r_agent", "r_obs"):
-                prefix = f"{row.scenario}.{row.method}.{name}"
-                flat[f"{prefix}_mean"] = getattr(row, f"{name}_mean")
-                flat[f"{prefix}_std"] = getattr(row, f"{name}_std")
-                flat[f"{prefix}_delta"] = getattr(row, f"{name}_delta")
-                flat[f"{prefix}_relative"] = getattr(row, f"{name}_relative")
-                if row.method != "baseline":  # the paired measures of the delta
-                    for stat in ("delta_std", "ci_low", "ci_high", "p"):
-                        flat[f"{prefix}_{stat}"] = getattr(row, f"{name}_{stat}")
-            for name in ("success", "success_low", "success_high"):
-                flat[f"{row.scenario}.{row.method}.{name}"] = getattr(row, name)
+        flat = metric_summary_numbers(summary)
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"rates_{name}": plot_rates(
@@ -338,7 +296,7 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
             value=metrics,
             metadata=flat,
             figures=figures,
-            tables={"summary": summary_markdown(summary)},
+            tables={"summary": metric_summary_markdown(summary)},
         )
 
     return materialize(context, mlflow, config={}, compute=compute)
@@ -381,32 +339,10 @@ def guidance_reduces_interference(
 ) -> dg.AssetCheckResult:
     """On every scenario, each checked guided method lowers the mean R_agent below the
     baseline by min_reduction, its paired interval below 0 when outside_noise is set."""
-    passed, metadata = guidance_verdict(summarise(metric_table), config)
+    passed, metadata = guidance_verdict(
+        summarise(metric_table), config.methods, config.min_reduction, config.outside_noise
+    )
     return dg.AssetCheckResult(passed=passed, metadata=metadata)
-
-
-def guidance_verdict(summary: pd.DataFrame, config: InterferenceCheckConfig) -> tuple[bool, dict]:
-    """The check's verdict and metadata from `summarise`'s rows."""
-    rows = summary.set_index(["scenario", "method"])
-    deltas, intervals = {}, {}
-    for name in summary.scenario.unique():
-        for method in config.methods:
-            if (name, method) in rows.index and (name, "baseline") in rows.index:
-                row = rows.loc[(name, method)]
-                deltas[f"{name}.{method}"] = float(row.r_agent_delta)
-                intervals[f"{name}.{method}"] = [
-                    float(row.r_agent_ci_low),
-                    float(row.r_agent_ci_high),
-                ]
-    large = all(d <= -config.min_reduction for d in deltas.values())
-    clear = all(high < 0 for _, high in intervals.values()) or not config.outside_noise
-    metadata = {
-        "r_agent_delta": deltas,
-        "r_agent_ci95": intervals,
-        "min_reduction": config.min_reduction,
-        "outside_noise": config.outside_noise,
-    }
-    return bool(deltas) and large and clear, metadata
 
 
 class CollisionFreeCheckConfig(EdgeConfig):

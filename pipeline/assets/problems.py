@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import ClassVar
 
 import dagster as dg
-import pandas as pd
 import yaml
 from pydantic import Field
 
@@ -26,6 +25,7 @@ from mrdiff.coordination.grid_planner import GridPlannerConfig
 from mrdiff.coordination.per_robot import ModelPlannerConfig
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.execution import joint_runs
+from mrdiff.evaluation.reports import problem_summary_markdown, problem_summary_numbers
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
@@ -140,37 +140,11 @@ def problem_table(
             how="left",
         )
         summary = problem_summary(verdicts).assign(problem_set=context.partition_key)
-        flat = {
-            f"{r.planner}.{name}": float(getattr(r, name))
-            for r in summary.itertuples()
-            for name in (
-                "success",
-                "success_low",
-                "success_high",
-                "median_seconds",
-                "cars_clean",
-            )
-        }
+        flat = problem_summary_numbers(summary)
         log(0, flat)
         return StageResult(
-            value=verdicts, metadata=flat, tables={"summary": summary_markdown(summary)}
+            value=verdicts, metadata=flat, tables={"summary": problem_summary_markdown(summary)}
         )
 
     params = {**config.model_dump(), "problem_set": context.partition_key}
     return materialize(context, mlflow, config=params, compute=compute)
-
-
-def summary_markdown(summary: pd.DataFrame) -> str:
-    lines = [
-        "| planner | success | 95 % interval | pair | wall | dynamics | goal | time "
-        "| median s to success | cars clean |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in summary.itertuples():
-        lines.append(
-            f"| {r.planner} | {r.success:.0%} of {r.problems} | {r.success_low:.0%}-"
-            f"{r.success_high:.0%} | {r.failed_pair} | {r.failed_wall} | {r.failed_dynamics} "
-            f"| {r.failed_goal} | {r.failed_time} | {r.median_seconds_to_success:.1f} "
-            f"| {r.cars_clean:.0%} |"
-        )
-    return "\n".join(lines)

@@ -20,6 +20,7 @@ from pydantic import Field
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.plans import choose_guidance_scale, evaluate_plans
 from mrdiff.evaluation.plans import sweep_summary as summarise_sweep
+from mrdiff.evaluation.reports import sweep_markdown
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning import TEST_SCENARIOS, PlanningConfig, plan_scenario
 from mrdiff.plots.maps import plot_sweep
@@ -246,19 +247,3 @@ def lambda_sweep_summary(
     versions = {partition: entry.version for partition, entry in sorted(partitions.items())}
     params = {**config.model_dump(), "partition_versions": versions}
     return materialize(context, mlflow, config=params, compute=compute)
-
-
-def sweep_markdown(summary: pd.DataFrame, chosen: float) -> str:
-    lines = [
-        "| scenario | lambda | R_agent % | delta | R_obs % | delta |",
-        "|---|---|---|---|---|---|",
-    ]
-    for row in summary.itertuples():
-        mark = " (chosen)" if row.guidance_scale == chosen else ""
-        lines.append(
-            f"| {row.scenario} | {row.guidance_scale:g}{mark} "
-            f"| {row.r_agent_mean:.1f} +- {row.r_agent_std:.1f} "
-            f"| {row.r_agent_delta:+.1f} | {row.r_obs_mean:.1f} +- {row.r_obs_std:.1f} "
-            f"| {row.r_obs_delta:+.1f} |"
-        )
-    return "\n".join(lines)
