@@ -130,7 +130,7 @@ ops:
       min_reduction: 13.6
       methods: [guided, guided_clearance]
       outside_noise: true
-  metric_table_collision_free:   # asset check: the best method's share of collision-free plans
+  metric_table_strict_success:   # asset check: the best method's share of plans passing the strict criterion
     config:
       min_success: {paper: 0.95, team8: 0.95, team16: 0.9}
       default_min_success: 0.95
@@ -155,7 +155,7 @@ ops:
     config:
       min_share: 0.95
       methods: [collision_cost_profiled]
-  executed_plans_car_contact:   # asset check
+  executed_plans_clean_runs:   # asset check: joint runs with no contact, every car at its goal
     config:
-      max_share: 0.01
+      min_share: 0.95
       methods: [collision_cost_profiled]

@@ -40,7 +40,7 @@ ops:
     config:
       min_reduction: -100.0
       outside_noise: false
-  metric_table_collision_free:   # asset check: smoke plans jump, few are collision-free
+  metric_table_strict_success:   # asset check: smoke plans jump, few pass the criterion
     config:
       min_success: {}
       default_min_success: 0.0
@@ -53,6 +53,6 @@ ops:
   executed_plans_goal_reach:   # asset check
     config:
       min_share: 0.0
-  executed_plans_car_contact:   # asset check
+  executed_plans_clean_runs:   # asset check
     config:
-      max_share: 1.0
+      min_share: 0.0

@@ -9,17 +9,17 @@ import dagster as dg
 from pipeline.assets.coordination import mappo_critic, mappo_formation_error
 from pipeline.assets.diffusion import diffusion_checkpoint, diffusion_plan_quality
 from pipeline.assets.execution import (
-    executed_car_contact,
+    executed_clean_runs,
     executed_goal_reach,
     executed_plans,
     executed_tracking_error,
     execution_table,
 )
 from pipeline.assets.planning import (
-    collision_free_plans,
     guidance_reduces_interference,
     guided_plans,
     metric_table,
+    strict_success_plans,
 )
 from pipeline.assets.single_agent import (
     policy_held_out_success,
@@ -47,10 +47,10 @@ defs = dg.Definitions(
         diffusion_plan_quality,
         mappo_formation_error,
         guidance_reduces_interference,
-        collision_free_plans,
+        strict_success_plans,
         executed_tracking_error,
         executed_goal_reach,
-        executed_car_contact,
+        executed_clean_runs,
     ],
     resources={"mlflow": MlflowTracking(), "io_manager": VersionedIOManager()},
     # Every stage already uses both cores of the target machine (simulator thread pool,

@@ -10,10 +10,10 @@ from tiny_profile import TINY_PIPELINE_OPS
 
 from pipeline import home
 from pipeline.assets.execution import (
-    CarContactCheckConfig,
+    CleanRunsCheckConfig,
     GoalReachCheckConfig,
     TrackingCheckConfig,
-    executed_car_contact,
+    executed_clean_runs,
     executed_goal_reach,
     executed_plans,
     executed_tracking_error,
@@ -147,7 +147,6 @@ def test_checks_hold_the_configured_methods_to_their_thresholds():
             _executed([2.0, 2.0, 2.0, 2.0], [False] * 4, "guided"),
         ]
     )
-    table["car_contact"] = [False, False, False, True] + [True] * 4
     base = ["baseline"]
     tracking = executed_tracking_error(TrackingCheckConfig(max_mean_error=0.2, methods=base), table)
     assert tracking.passed  # baseline 0.2 m; guided is reported, not held
@@ -162,14 +161,33 @@ def test_checks_hold_the_configured_methods_to_their_thresholds():
     assert not both.passed
     assert not executed_goal_reach(GoalReachCheckConfig(min_share=0.95, methods=base), table).passed
     assert executed_goal_reach(GoalReachCheckConfig(min_share=0.75, methods=base), table).passed
-    # Car-car contact in 1 of the baseline's 4 robot-timesteps: 25 %.
-    contact = executed_car_contact(CarContactCheckConfig(max_share=0.25, methods=base), table)
-    assert contact.passed
-    assert contact.metadata["car_contact_share"].value == pytest.approx(
-        {"baseline": 0.25, "guided": 1.0}
-    )
-    assert not executed_car_contact(
-        CarContactCheckConfig(max_share=0.2, methods=base), table
-    ).passed
+
+
+def test_a_clean_run_touches_nothing_at_any_time_and_ends_with_every_car_at_its_goal():
+    # Two cars, two timesteps, per (scenario, method, repeat) run.
+    rows = []
+    for repeat, (car, wall, at_goal) in enumerate(
+        [
+            ([False] * 4, [False] * 4, [False, False, True, True]),  # clean
+            ([False, True, False, False], [False] * 4, [True] * 4),  # cars touch once
+            ([False] * 4, [False] * 4, [True, True, True, False]),  # car 1 short at the end
+            ([False] * 4, [False, False, False, True], [True] * 4),  # a wall at the last step
+        ]
+    ):
+        for k in range(4):
+            rows.append(
+                {"scenario": "s", "method": "m", "repeat": repeat, "agent": k % 2, "t": k // 2,
+                 "car_contact": car[k], "wall_contact": wall[k], "at_goal": at_goal[k]}
+            )  # fmt: skip
+    table = pd.DataFrame(rows)
+    check = executed_clean_runs(CleanRunsCheckConfig(min_share=0.25, methods=["m"]), table)
+    assert check.passed
+    meta = {k: v.value for k, v in check.metadata.items()}
+    assert meta["clean_share"] == {"s.m": 0.25} and meta["runs"] == {"s.m": 4.0}
+    assert meta["runs_with_car_contact"] == {"s.m": 0.25}
+    # The per-timestep shares beside it: 1 of 16 robot-timesteps each.
+    assert meta["car_contact_share_of_robot_steps"] == {"s.m": 1 / 16}
+    assert meta["wall_contact_share_of_robot_steps"] == {"s.m": 1 / 16}
+    assert not executed_clean_runs(CleanRunsCheckConfig(min_share=0.3, methods=["m"]), table).passed
     # A method the run did not plan is no pass.
-    assert not executed_car_contact(CarContactCheckConfig(), table).passed
+    assert not executed_clean_runs(CleanRunsCheckConfig(), table).passed

@@ -118,24 +118,28 @@ def test_a_joint_critic_refuses_a_team_it_was_not_trained_for_before_planning():
     assert critic_fitting(stored, scenarios[:1], "guided_plans").n_agents == 4
 
 
-def test_the_collision_free_check_holds_each_scenario_to_its_share():
+def test_the_strict_success_check_holds_each_scenario_to_its_share():
     import pandas as pd
 
-    from pipeline.assets.planning import CollisionFreeCheckConfig, collision_free_plans
+    from pipeline.assets.planning import StrictSuccessCheckConfig, strict_success_plans
 
-    # paper: 19 of 20 plans free (95 %); team16: 9 of 10 (90 %); baseline never free.
-    rows = [("paper", "collision_cost_profiled", r, r != 0, 4) for r in range(20)]
-    rows += [("team16", "collision_cost_profiled", r, r != 0, 16) for r in range(10)]
-    rows += [("paper", "baseline", r, False, 4) for r in range(10)]
-    table = pd.DataFrame(
-        rows, columns=["scenario", "method", "repeat", "collision_free", "n_robots"]
-    )
-    passed = collision_free_plans(CollisionFreeCheckConfig(), table)
-    assert passed.passed  # paper 0.95 >= 0.95, team16 0.9 >= 0.9; the baseline is reported
-    assert passed.metadata["success"].value["paper.baseline"] == 0.0
-    low, high = passed.metadata["wilson95"].value["paper.collision_cost_profiled"]
+    # paper: 19 of 20 plans pass (95 %), one fails by a wall though free by centre; team16: 9
+    # of 10 (90 %), one by pair; the baseline's plans are free by centre and fail by pair.
+    best = "collision_cost_profiled"
+    rows = [("paper", best, r, True, r != 0, "" if r else "wall", 4) for r in range(20)]
+    rows += [("team16", best, r, r != 0, r != 0, "" if r else "pair", 16) for r in range(10)]
+    rows += [("paper", "baseline", r, True, False, "pair", 4) for r in range(10)]
+    columns = ["scenario", "method", "repeat", "collision_free", "strict_success", "failure"]
+    table = pd.DataFrame(rows, columns=[*columns, "n_robots"])
+    check = strict_success_plans(StrictSuccessCheckConfig(), table)
+    assert check.passed  # paper 0.95 >= 0.95, team16 0.9 >= 0.9; the baseline is reported
+    meta = {k: v.value for k, v in check.metadata.items()}
+    assert meta["strict_success"]["paper.baseline"] == 0.0
+    assert meta["collision_free_by_centre"]["paper.baseline"] == 1.0
+    assert meta["failures"]["paper.collision_cost_profiled"]["wall"] == 1
+    low, high = meta["wilson95"]["paper.collision_cost_profiled"]
     assert low < 0.95 < high
-    strict = CollisionFreeCheckConfig(min_success={"paper": 0.95, "team16": 0.95})
-    assert not collision_free_plans(strict, table).passed
+    stricter = StrictSuccessCheckConfig(min_success={"paper": 0.95, "team16": 0.95})
+    assert not strict_success_plans(stricter, table).passed
     with pytest.raises(Exception, match="min_success shares must be in"):
-        CollisionFreeCheckConfig(min_success={"paper": 95.0})
+        StrictSuccessCheckConfig(min_success={"paper": 95.0})

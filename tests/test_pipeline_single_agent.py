@@ -65,10 +65,10 @@ def test_code_location_links_the_stages_by_lineage():
         "plan_quality",
         "formation_error",
         "guidance_reduces_interference",
-        "collision_free",
+        "strict_success",
         "tracking_error",
         "goal_reach",
-        "car_contact",
+        "clean_runs",
     }
 
 

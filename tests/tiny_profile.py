@@ -59,12 +59,12 @@ TINY_PIPELINE_OPS = {
     "metric_table_guidance_reduces_interference": {
         "config": {"min_reduction": -100.0, "outside_noise": False}
     },
-    "metric_table_collision_free": {"config": {"min_success": {}, "default_min_success": 0.0}},
+    "metric_table_strict_success": {"config": {"min_success": {}, "default_min_success": 0.0}},
     # Untrained plans jump and cross walls: the cars cannot follow them.
     "executed_plans": {"config": {"gif_stride": 25}},
     "executed_plans_tracking_error": {"config": {"max_mean_error": 1000.0}},
     "executed_plans_goal_reach": {"config": {"min_share": 0.0}},
-    "executed_plans_car_contact": {"config": {"max_share": 1.0}},
+    "executed_plans_clean_runs": {"config": {"min_share": 0.0}},
 }
 
 

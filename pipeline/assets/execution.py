@@ -279,29 +279,49 @@ def executed_goal_reach(config: GoalReachCheckConfig, executed_plans) -> dg.Asse
     )
 
 
-class CarContactCheckConfig(EdgeConfig):
-    OP: ClassVar[str] = "executed_plans_car_contact"
+class CleanRunsCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "executed_plans_clean_runs"
 
-    max_share: float = Field(
-        0.01,
+    min_share: float = Field(
+        0.95,
         ge=0,
         le=1,
-        description="Largest share of a checked method's robot-timesteps with car-car contact.",
+        description="Least share of a checked method's joint runs, on every scenario, with no "
+        "car-car and no car-wall contact at any time and every car at its goal at the end.",
     )
     methods: list[str] = Field([BEST_METHOD], description="Methods the check holds to it.")
 
 
-@dg.asset_check(asset=executed_plans, name="car_contact")
-def executed_car_contact(config: CarContactCheckConfig, executed_plans) -> dg.AssetCheckResult:
-    """The checked methods' cars touch another car in at most max_share of their
-    robot-timesteps (MuJoCo's contact list)."""
-    shares = executed_plans.groupby("method").car_contact.mean().to_dict()
-    checked = {m: float(s) for m, s in shares.items() if m in config.methods}
+@dg.asset_check(asset=executed_plans, name="clean_runs")
+def executed_clean_runs(config: CleanRunsCheckConfig, executed_plans) -> dg.AssetCheckResult:
+    """On every scenario, the checked methods' joint runs are clean (no car touched another
+    car or a wall at any time, every car at its goal at the last timestep) in at least
+    min_share of the runs. The contact shares of robot-timesteps are reported beside it."""
+    keys = ["scenario", "method", "repeat"]
+    last = executed_plans[executed_plans.t == executed_plans.groupby(keys).t.transform("max")]
+    runs = executed_plans.groupby(keys).agg(
+        car=("car_contact", "any"), wall=("wall_contact", "any")
+    )
+    runs["at_goal"] = last.groupby(keys).at_goal.all()
+    runs["clean"] = ~runs.car & ~runs.wall & runs.at_goal
+    by = runs.groupby(["scenario", "method"])
+    steps = executed_plans.groupby(["scenario", "method"])
+
+    def named(series: pd.Series) -> dict:
+        return {f"{scenario}.{method}": float(v) for (scenario, method), v in series.items()}
+
+    clean = by.clean.mean()
+    checked = clean[clean.index.get_level_values("method").isin(config.methods)]
     return dg.AssetCheckResult(
-        passed=bool(checked) and all(s <= config.max_share for s in checked.values()),
+        passed=bool(len(checked)) and bool((checked >= config.min_share).all()),
         metadata={
-            "car_contact_share": {m: float(s) for m, s in shares.items()},
-            "max_share": config.max_share,
+            "clean_share": named(clean),
+            "runs": named(by.clean.size()),
+            "runs_with_car_contact": named(by.car.mean()),
+            "runs_with_wall_contact": named(by.wall.mean()),
+            "car_contact_share_of_robot_steps": named(steps.car_contact.mean()),
+            "wall_contact_share_of_robot_steps": named(steps.wall_contact.mean()),
+            "min_share": config.min_share,
             "methods": config.methods,
         },
     )

@@ -20,6 +20,7 @@ from mrdiff.evaluation.plans import (
     summarise,
 )
 from mrdiff.evaluation.reports import metric_summary_markdown, metric_summary_numbers
+from mrdiff.evaluation.success import FAILURE_REASONS
 from mrdiff.guidance import GuidanceConfig, GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze
 from mrdiff.planning import (
@@ -345,12 +346,13 @@ def guidance_reduces_interference(
     return dg.AssetCheckResult(passed=passed, metadata=metadata)
 
 
-class CollisionFreeCheckConfig(EdgeConfig):
-    OP: ClassVar[str] = "metric_table_collision_free"
+class StrictSuccessCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "metric_table_strict_success"
 
     min_success: dict[str, float] = Field(
         {"paper": 0.95, "team8": 0.95, "team16": 0.90},
-        description="Least share of collision-free joint plans per scenario name.",
+        description="Least share of joint plans passing the strict criterion (pairs, walls by "
+        "body, the car's limits, goal, time) per scenario name.",
     )
     default_min_success: float = Field(
         0.95, ge=0, le=1, description="The least share for scenarios min_success does not name."
@@ -376,24 +378,35 @@ class CollisionFreeCheckConfig(EdgeConfig):
         return shares
 
 
-@dg.asset_check(asset=metric_table, name="collision_free")
-def collision_free_plans(config: CollisionFreeCheckConfig, metric_table) -> dg.AssetCheckResult:
-    """On every scenario, each checked method's share of collision-free joint plans is at
-    least that scenario's min_success."""
+@dg.asset_check(asset=metric_table, name="strict_success")
+def strict_success_plans(config: StrictSuccessCheckConfig, metric_table) -> dg.AssetCheckResult:
+    """On every scenario, each checked method's share of joint plans that pass the strict
+    criterion (`mrdiff.evaluation.success`) is at least that scenario's min_success. The
+    share collision-free by the robots' centres is reported beside it."""
     rates = success_rates(metric_table)
     checked = rates[rates.method.isin(config.methods)]
     needed = checked.scenario.map(config.min_success).fillna(config.default_min_success)
+
+    def per_plan(column: str) -> dict:
+        return {f"{r.scenario}.{r.method}": float(getattr(r, column)) for r in rates.itertuples()}
+
+    failures = {
+        f"{r.scenario}.{r.method}": {
+            reason: int(getattr(r, f"failed_{reason}")) for reason in FAILURE_REASONS
+        }
+        for r in rates.itertuples()
+    }
     return dg.AssetCheckResult(
-        passed=bool(len(checked)) and bool((checked.success >= needed).all()),
+        passed=bool(len(checked)) and bool((checked.strict_success >= needed).all()),
         metadata={
-            "success": {f"{r.scenario}.{r.method}": float(r.success) for r in rates.itertuples()},
-            "first_sample_success": {
-                f"{r.scenario}.{r.method}": float(r.first_success) for r in rates.itertuples()
-            },
+            "strict_success": per_plan("strict_success"),
             "wilson95": {
-                f"{r.scenario}.{r.method}": [float(r.success_low), float(r.success_high)]
+                f"{r.scenario}.{r.method}": [float(r.strict_low), float(r.strict_high)]
                 for r in rates.itertuples()
             },
+            "failures": failures,
+            "collision_free_by_centre": per_plan("success"),
+            "first_sample_collision_free_by_centre": per_plan("first_success"),
             "min_success": {**config.min_success, "other": config.default_min_success},
             "methods": config.methods,
         },
