@@ -16,8 +16,9 @@ repeats x N robots go through the sampler as one batch, so the cost is linear in
                     priority order (`mrdiff.coordination.retiming`); guided_profiled is
                     guided_clearance with the others' starts and goals kept clear.
 For each repeat every method starts from the same initial noise and draws the same noise at
-every step (a paired comparison). A joint plan of a retried method that is not collision-free
-is sampled again from fresh noise, a few times at most (`PlanningConfig.attempts`).
+every step (a paired comparison). A joint plan of a retried method that fails the strict
+criterion (`mrdiff.evaluation.success`) is sampled again from fresh noise, a few times at
+most (`PlanningConfig.attempts`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
 from mrdiff.critics.joint import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
-from mrdiff.evaluation.collisions import joint_conflicts
+from mrdiff.evaluation.success import joint_success
 from mrdiff.evaluation.validity import check_free_point
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
@@ -320,13 +321,13 @@ class PlanningConfig:
     that have one (chosen on `block16` and `convoy16`, docs/decisions.md, "Collision-free
     joint plans")."""
     attempts: int = 3
-    """Samples a joint plan of `retried_methods` may take: a plan that is not collision-free
-    (`mrdiff.evaluation.collisions.joint_conflicts`) is sampled again from fresh noise,
-    up to this many samples in all, and the last is kept; its plan seconds count every
-    attempt (MMD scores a trial by the collision-free plan found within its time limit).
-    1: a single sample."""
+    """Samples a joint plan of `retried_methods` may take: a plan that fails the strict
+    criterion (`mrdiff.evaluation.success.joint_success`: pairs, walls by body, the car's
+    limits, goal) is sampled again from fresh noise, up to this many samples in all, and the
+    last is kept; its plan seconds count every attempt (MMD scores a trial by the plan found
+    within its time limit). 1: a single sample."""
     retried_methods: tuple[Method, ...] = ("collision_cost_profiled",)
-    """Methods whose joint plans are sampled again while not collision-free: the best method
+    """Methods whose joint plans are sampled again while they fail the criterion: the best method
     (the others' rates are their first sample's; a MAPPO-guided sample at 16 robots is
     costly, and the validation ranks by both, docs/decisions.md, "Collision-free joint plans")."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
@@ -497,13 +498,14 @@ def _noise(model: TrajectoryDiffusion, rows: int, seed: int) -> tuple[torch.Tens
 
 
 def _sample_again(model, critic, scenario, maze, method, config, plans, attempt, seconds):
-    """plans [R * N, H, state] with each joint plan that is not collision-free sampled
+    """plans [R * N, H, state] with each joint plan that fails the strict criterion sampled
     again from fresh noise, up to `config.attempts` samples in all; each plan's attempt and
     seconds [R] count the samples it took."""
     n, plans = scenario.n_robots, plans.copy()
-    pending = list(range(len(attempt)))  # the plans not yet seen collision-free
+    goals = scenario.goals()
+    pending = list(range(len(attempt)))  # the plans not yet seen to pass
     for number in range(1, config.attempts):
-        pending = [r for r in pending if not _collision_free(plans[r * n : (r + 1) * n], maze)]
+        pending = [r for r in pending if not _passes(plans[r * n : (r + 1) * n], goals, maze)]
         if not pending:
             break
         begin = time.perf_counter()
@@ -525,8 +527,11 @@ def _sample_again(model, critic, scenario, maze, method, config, plans, attempt,
     return plans, attempt, seconds
 
 
-def _collision_free(joint: np.ndarray, maze: Maze) -> bool:
-    return bool(joint_conflicts(joint[..., :2], maze)["collision_free"])
+def _passes(joint: np.ndarray, goals: np.ndarray, maze: Maze) -> bool:
+    """Whether a joint plan [N, H, state] passes the strict criterion (its time is counted
+    apart, over every attempt)."""
+    positions = joint[..., :2]
+    return bool(np.isfinite(positions).all() and joint_success(positions, goals, maze)["success"])
 
 
 def _sample_key(method: str, config: PlanningConfig) -> tuple:
