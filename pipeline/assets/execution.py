@@ -19,6 +19,7 @@ from mrdiff.evaluation.execution import (
     execution_metrics,
     execution_summary,
 )
+from mrdiff.evaluation.reports import execution_summary_markdown, execution_summary_numbers
 from mrdiff.maze import load_maze
 from mrdiff.planning import BEST_METHOD
 from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
@@ -190,29 +191,6 @@ def _with_gif_link(output: dg.Output, mlflow: MlflowTracking, gifs: dict[str, by
         return dg.Output(output.value, data_version=output.data_version, metadata=metadata)
 
 
-def summary_markdown(summary: pd.DataFrame) -> str:
-    """Planned and executed side by side per scenario and method (mean +- std over repeats),
-    with the paired difference to the baseline in car-contact share (95 % t interval)."""
-    lines = [
-        "| scenario | method | R_agent % planned | executed | R_obs % planned | executed | "
-        "car-car contact % | vs baseline | car-wall contact % | at goal % | tracking m mean | "
-        "max | flipped |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in summary.itertuples():
-        lines.append(
-            f"| {r.scenario} | {r.method} | {r.r_agent_planned_mean:.1f} +- "
-            f"{r.r_agent_planned_std:.1f} | {r.r_agent_mean:.1f} +- {r.r_agent_std:.1f} "
-            f"| {r.r_obs_planned_mean:.1f} | {r.r_obs_mean:.1f} "
-            f"| {r.car_contact_pct_mean:.1f} +- {r.car_contact_pct_std:.1f} "
-            f"| {r.car_contact_pct_delta:+.1f} +- {r.car_contact_pct_delta_ci95:.1f} "
-            f"| {r.wall_contact_pct_mean:.1f} | {r.goal_reach_pct_mean:.0f} "
-            f"| {r.tracking_error_mean_m_mean:.2f} | {r.tracking_error_max_m_mean:.2f} "
-            f"| {r.flipped_cars_mean:.1f} |"
-        )
-    return "\n".join(lines)
-
-
 @dg.asset(
     code_version="2",
     owners=["team:mrdiff"],
@@ -232,11 +210,7 @@ def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -
         planned["repeat"] = planned["repeat"].astype(int)
         table = executed.merge(planned, on=["scenario", "method", "repeat"], how="left")
         summary = execution_summary(table)
-        flat = {}
-        for row in summary.itertuples():
-            for name in ("r_agent", "car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
-                flat[f"{row.scenario}.{row.method}.{name}_mean"] = getattr(row, f"{name}_mean")
-            flat[f"{row.scenario}.{row.method}.car_contact_pct_delta"] = row.car_contact_pct_delta
+        flat = execution_summary_numbers(summary)
         log(0, {k: v for k, v in flat.items() if np.isfinite(v)})
         figures = {
             f"execution_{name}": plot_planned_vs_executed(
@@ -248,7 +222,7 @@ def execution_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -
             value=table,
             metadata={k: v for k, v in flat.items() if np.isfinite(v)},
             figures=figures,
-            tables={"summary": summary_markdown(summary)},
+            tables={"summary": execution_summary_markdown(summary)},
         )
 
     return materialize(context, mlflow, config={}, compute=compute)
@@ -305,29 +279,49 @@ def executed_goal_reach(config: GoalReachCheckConfig, executed_plans) -> dg.Asse
     )
 
 
-class CarContactCheckConfig(EdgeConfig):
-    OP: ClassVar[str] = "executed_plans_car_contact"
+class CleanRunsCheckConfig(EdgeConfig):
+    OP: ClassVar[str] = "executed_plans_clean_runs"
 
-    max_share: float = Field(
-        0.01,
+    min_share: float = Field(
+        0.95,
         ge=0,
         le=1,
-        description="Largest share of a checked method's robot-timesteps with car-car contact.",
+        description="Least share of a checked method's joint runs, on every scenario, with no "
+        "car-car and no car-wall contact at any time and every car at its goal at the end.",
     )
     methods: list[str] = Field([BEST_METHOD], description="Methods the check holds to it.")
 
 
-@dg.asset_check(asset=executed_plans, name="car_contact")
-def executed_car_contact(config: CarContactCheckConfig, executed_plans) -> dg.AssetCheckResult:
-    """The checked methods' cars touch another car in at most max_share of their
-    robot-timesteps (MuJoCo's contact list)."""
-    shares = executed_plans.groupby("method").car_contact.mean().to_dict()
-    checked = {m: float(s) for m, s in shares.items() if m in config.methods}
+@dg.asset_check(asset=executed_plans, name="clean_runs")
+def executed_clean_runs(config: CleanRunsCheckConfig, executed_plans) -> dg.AssetCheckResult:
+    """On every scenario, the checked methods' joint runs are clean (no car touched another
+    car or a wall at any time, every car at its goal at the last timestep) in at least
+    min_share of the runs. The contact shares of robot-timesteps are reported beside it."""
+    keys = ["scenario", "method", "repeat"]
+    last = executed_plans[executed_plans.t == executed_plans.groupby(keys).t.transform("max")]
+    runs = executed_plans.groupby(keys).agg(
+        car=("car_contact", "any"), wall=("wall_contact", "any")
+    )
+    runs["at_goal"] = last.groupby(keys).at_goal.all()
+    runs["clean"] = ~runs.car & ~runs.wall & runs.at_goal
+    by = runs.groupby(["scenario", "method"])
+    steps = executed_plans.groupby(["scenario", "method"])
+
+    def named(series: pd.Series) -> dict:
+        return {f"{scenario}.{method}": float(v) for (scenario, method), v in series.items()}
+
+    clean = by.clean.mean()
+    checked = clean[clean.index.get_level_values("method").isin(config.methods)]
     return dg.AssetCheckResult(
-        passed=bool(checked) and all(s <= config.max_share for s in checked.values()),
+        passed=bool(len(checked)) and bool((checked >= config.min_share).all()),
         metadata={
-            "car_contact_share": {m: float(s) for m, s in shares.items()},
-            "max_share": config.max_share,
+            "clean_share": named(clean),
+            "runs": named(by.clean.size()),
+            "runs_with_car_contact": named(by.car.mean()),
+            "runs_with_wall_contact": named(by.wall.mean()),
+            "car_contact_share_of_robot_steps": named(steps.car_contact.mean()),
+            "wall_contact_share_of_robot_steps": named(steps.wall_contact.mean()),
+            "min_share": config.min_share,
             "methods": config.methods,
         },
     )
