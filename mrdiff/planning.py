@@ -40,7 +40,7 @@ from mrdiff.coordination.prioritized import prioritized_sample, priority_order
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind, retime
 from mrdiff.critics.joint import CONTROL_PERIOD, AnyCritic
 from mrdiff.diffusion.model import TrajectoryDiffusion
-from mrdiff.evaluation.success import joint_success
+from mrdiff.evaluation.success import FAILURE_REASONS, SuccessCriterion, joint_success
 from mrdiff.evaluation.validity import check_free_point
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.maze import Maze, load_maze, read_definition, shipped_definitions
@@ -324,8 +324,12 @@ class PlanningConfig:
     """Samples a joint plan of `retried_methods` may take: a plan that fails the strict
     criterion (`mrdiff.evaluation.success.joint_success`: pairs, walls by body, the car's
     limits, goal) is sampled again from fresh noise, up to this many samples in all, and the
-    last is kept; its plan seconds count every attempt (MMD scores a trial by the plan found
-    within its time limit). 1: a single sample."""
+    sample that gets furthest through the criterion is kept (the earliest of equals); its
+    plan seconds count every attempt (MMD scores a trial by the plan found within its time
+    limit). 1: a single sample."""
+    criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
+    """What a retried joint plan must pass (`mrdiff.evaluation.success`; its time limit is
+    not applied here: plan seconds count every attempt)."""
     retried_methods: tuple[Method, ...] = ("collision_cost_profiled",)
     """Methods whose joint plans are sampled again while they fail the criterion: the best method
     (the others' rates are their first sample's; a MAPPO-guided sample at 16 robots is
@@ -499,13 +503,16 @@ def _noise(model: TrajectoryDiffusion, rows: int, seed: int) -> tuple[torch.Tens
 
 def _sample_again(model, critic, scenario, maze, method, config, plans, attempt, seconds):
     """plans [R * N, H, state] with each joint plan that fails the strict criterion sampled
-    again from fresh noise, up to `config.attempts` samples in all; each plan's attempt and
-    seconds [R] count the samples it took."""
+    again from fresh noise, up to `config.attempts` samples in all; a fresh sample replaces
+    the kept one only when it fails later in the criterion's order (pair, wall, dynamics,
+    goal) or passes. Each plan's attempt [R] is the kept sample's, its seconds [R] count
+    every sample."""
     n, plans = scenario.n_robots, plans.copy()
     goals = scenario.goals()
-    pending = list(range(len(attempt)))  # the plans not yet seen to pass
+    best = len(FAILURE_REASONS)
+    rank = [_rank(plans[r * n : (r + 1) * n], goals, maze, config) for r in range(len(attempt))]
     for number in range(1, config.attempts):
-        pending = [r for r in pending if not _passes(plans[r * n : (r + 1) * n], goals, maze)]
+        pending = [r for r in range(len(attempt)) if rank[r] < best]
         if not pending:
             break
         begin = time.perf_counter()
@@ -520,18 +527,23 @@ def _sample_again(model, critic, scenario, maze, method, config, plans, attempt,
         fresh = _method_retimed(fresh.numpy(), n, method, config)
         share = (time.perf_counter() - begin) / len(pending)
         for k, r in enumerate(pending):
-            if np.isfinite(fresh[k * n : (k + 1) * n]).all():
-                plans[r * n : (r + 1) * n] = fresh[k * n : (k + 1) * n]
-                attempt[r] = number
+            joint = fresh[k * n : (k + 1) * n]
+            better = _rank(joint, goals, maze, config)
+            if better > rank[r]:
+                plans[r * n : (r + 1) * n], rank[r], attempt[r] = joint, better, number
             seconds[r] += share
     return plans, attempt, seconds
 
 
-def _passes(joint: np.ndarray, goals: np.ndarray, maze: Maze) -> bool:
-    """Whether a joint plan [N, H, state] passes the strict criterion (its time is counted
-    apart, over every attempt)."""
+def _rank(joint: np.ndarray, goals: np.ndarray, maze: Maze, config: PlanningConfig) -> int:
+    """How far a joint plan [N, H, state] gets through the config's criterion (its time
+    counted apart): len(FAILURE_REASONS) when it passes, else the index of its first failing
+    reason (pair 0, wall 1, ...); -1 for a plan with NaN or inf."""
     positions = joint[..., :2]
-    return bool(np.isfinite(positions).all() and joint_success(positions, goals, maze)["success"])
+    if not np.isfinite(positions).all():
+        return -1
+    verdict = joint_success(positions, goals, maze, criterion=config.criterion)
+    return len(FAILURE_REASONS) if verdict["success"] else FAILURE_REASONS.index(verdict["failure"])
 
 
 def _sample_key(method: str, config: PlanningConfig) -> tuple:

@@ -16,11 +16,13 @@ from mrdiff.evaluation.collisions import joint_conflicts
 from mrdiff.evaluation.metrics import pair_step_distances
 from mrdiff.evaluation.plans import evaluate_plans, joint_positions, success_rates, summarise
 from mrdiff.evaluation.stats import wilson_interval
+from mrdiff.evaluation.success import SuccessCriterion, joint_success
 from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.guidance.place import place_cost
 from mrdiff.guidance.separation import separation_cost
 from mrdiff.maze import Maze
 from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
+from mrdiff.sim.limits import CarLimits
 
 SEPARATION = 0.01
 OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))
@@ -308,8 +310,11 @@ def test_a_repeat_is_the_same_plan_however_many_repeats_share_its_batch():
     np.testing.assert_array_equal(baseline(2), baseline(5))
 
 
-def test_a_plan_that_is_not_collision_free_is_sampled_again_and_the_rest_stay():
-    # The untrained tiny model's plans wander: some of the pair's joint plans collide.
+def test_a_plan_that_fails_the_criterion_is_sampled_again_and_the_rest_stay():
+    # The untrained tiny model's plans wander: some of the pair's joint plans fail by pair or
+    # wall (the car's limits lifted: no untrained plan keeps them).
+    free = CarLimits(top_speed=1e3, accel_from_rest=1e3, braking=1e3, lateral=1e3)
+    criterion = SuccessCriterion(limits=free)
     scenario = Scenario("pair", start=(-5.0, 0.0), goal=(5.0, 0.0), offsets=((0, 0.3), (0, -0.3)))
     model = _tiny_model()
 
@@ -321,27 +326,30 @@ def test_a_plan_that_is_not_collision_free_is_sampled_again_and_the_rest_stay():
             success_methods=("baseline",),
             attempts=attempts,
             retried_methods=("baseline",),
+            criterion=criterion,
         )
         plans = plan_scenario(model, None, scenario, config, maze=OPEN)
-        metrics = evaluate_plans(plans).sort_values("repeat", ignore_index=True)
         joint = joint_positions(plans)  # evaluate_plans measures in the scenario's maze
-        free = [joint_conflicts(joint[("pair", "baseline", r)], OPEN) for r in metrics.repeat]
-        return metrics.assign(collision_free=[f["collision_free"] for f in free])
+        goals = scenario.goals()
+        verdict = {
+            r: joint_success(joint[("pair", "baseline", r)], goals, OPEN, criterion=criterion)
+            for r in range(8)
+        }
+        metrics = evaluate_plans(plans).sort_values("repeat", ignore_index=True)
+        return metrics.assign(passes=[verdict[r]["success"] for r in metrics.repeat])
 
     once, thrice = baseline(1), baseline(3)
-    again = thrice.attempt > 0
-    assert (once.attempt == 0).all()
-    assert (again == ~once.collision_free).all()  # exactly the colliding plans were redone
-    assert thrice.collision_free[again].any()  # and a fresh sample freed some of them
-    # A plan is kept from its last attempt: collision-free, or the third sample.
-    assert (thrice.collision_free | (thrice.attempt == 2)).all()
+    redone = ~once.passes
+    assert (once.attempt == 0).all() and redone.any() and not redone.all()
+    # The plans that passed stay as they were; the others took more samples, and a later one
+    # is kept only when it gets further through the criterion.
     keep = ["r_agent", "min_separation_m", "path_length_m"]
-    pd.testing.assert_frame_equal(thrice[~again][keep], once[~again][keep])
-    assert (thrice.plan_seconds[again] > thrice.plan_seconds[~again].max()).all()
+    pd.testing.assert_frame_equal(thrice[~redone][keep], once[~redone][keep])
+    assert (thrice.attempt[~redone] == 0).all()
+    assert (thrice.plan_seconds[redone] > thrice.plan_seconds[~redone].max()).all()
+    assert (thrice.passes >= once.passes).all() and thrice.passes.sum() > once.passes.sum()
+    assert (thrice.attempt[thrice.passes & redone] > 0).all()
     rates = success_rates(thrice).iloc[0]
-    assert rates.first_success == pytest.approx(once.collision_free.mean())
-    assert rates.success == pytest.approx(thrice.collision_free.mean())
-    assert rates.success > rates.first_success
     assert rates.plan_seconds_max == thrice.plan_seconds.max()
 
 
