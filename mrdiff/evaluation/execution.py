@@ -376,14 +376,29 @@ def joint_runs(
         tail["t"] = group.t.max() + 1 + np.arange(extra)
         held.append(pd.concat([group, tail], ignore_index=True))
     executed = execute_plans(pd.concat(held, ignore_index=True), config)
+    return judge_runs(executed, rest_speed=rest_speed, period=period)
+
+
+def judge_runs(
+    executed: pd.DataFrame, *, rest_speed: float | None = None, period: float | None = None
+) -> pd.DataFrame:
+    """One row per (scenario, method, repeat) of an executed table: `clean` (no car-car and no
+    car-wall contact at any time, every car at its goal at the last timestep and, given
+    rest_speed, moving under it (m/s) over the last control period, `period` s), the share
+    of robot-timesteps in car-car and car-wall contact, and the cars not at rest at their
+    goal."""
     rows = []
     ordered = executed.sort_values([*KEYS, "agent", "t"])
     for key, group in ordered.groupby(KEYS, sort=False):
         end = group.t.max()
-        last = group[group.t >= end - 1].sort_values(["agent", "t"])
-        xy = last[["x", "y"]].to_numpy(float).reshape(-1, 2, 2)
-        speed = np.linalg.norm(xy[:, 1] - xy[:, 0], axis=-1) / period
-        settled = group[group.t == end].at_goal.to_numpy(bool) & (speed < rest_speed)
+        settled = group[group.t == end].at_goal.to_numpy(bool)
+        if rest_speed is not None:
+            if period is None:
+                raise ValueError("judge_runs needs the control period to judge rest_speed")
+            last = group[group.t >= end - 1].sort_values(["agent", "t"])
+            xy = last[["x", "y"]].to_numpy(float).reshape(-1, 2, 2)
+            speed = np.linalg.norm(xy[:, 1] - xy[:, 0], axis=-1) / period
+            settled = settled & (speed < rest_speed)
         car, wall = bool(group.car_contact.any()), bool(group.wall_contact.any())
         rows.append(
             {

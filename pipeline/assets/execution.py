@@ -18,6 +18,7 @@ from mrdiff.evaluation.execution import (
     execute_plans,
     execution_metrics,
     execution_summary,
+    judge_runs,
 )
 from mrdiff.evaluation.reports import execution_summary_markdown, execution_summary_numbers
 from mrdiff.maze import load_maze
@@ -297,30 +298,26 @@ def executed_clean_runs(config: CleanRunsCheckConfig, executed_plans) -> dg.Asse
     """On every scenario, the checked methods' joint runs are clean (no car touched another
     car or a wall at any time, every car at its goal at the last timestep) in at least
     min_share of the runs. The contact shares of robot-timesteps are reported beside it."""
-    keys = ["scenario", "method", "repeat"]
-    last = executed_plans[executed_plans.t == executed_plans.groupby(keys).t.transform("max")]
-    runs = executed_plans.groupby(keys).agg(
-        car=("car_contact", "any"), wall=("wall_contact", "any")
-    )
-    runs["at_goal"] = last.groupby(keys).at_goal.all()
-    runs["clean"] = ~runs.car & ~runs.wall & runs.at_goal
+    runs = judge_runs(executed_plans)
     by = runs.groupby(["scenario", "method"])
-    steps = executed_plans.groupby(["scenario", "method"])
 
     def named(series: pd.Series) -> dict:
         return {f"{scenario}.{method}": float(v) for (scenario, method), v in series.items()}
 
     clean = by.clean.mean()
     checked = clean[clean.index.get_level_values("method").isin(config.methods)]
+    touched = runs.assign(car=runs.car_contact_share > 0, wall=runs.wall_contact_share > 0)
+    touched = touched.groupby(["scenario", "method"])
     return dg.AssetCheckResult(
         passed=bool(len(checked)) and bool((checked >= config.min_share).all()),
         metadata={
             "clean_share": named(clean),
             "runs": named(by.clean.size()),
-            "runs_with_car_contact": named(by.car.mean()),
-            "runs_with_wall_contact": named(by.wall.mean()),
-            "car_contact_share_of_robot_steps": named(steps.car_contact.mean()),
-            "wall_contact_share_of_robot_steps": named(steps.wall_contact.mean()),
+            "runs_with_car_contact": named(touched.car.mean()),
+            "runs_with_wall_contact": named(touched.wall.mean()),
+            # Every run of a scenario and method has the same robots and timesteps.
+            "car_contact_share_of_robot_steps": named(by.car_contact_share.mean()),
+            "wall_contact_share_of_robot_steps": named(by.wall_contact_share.mean()),
             "min_share": config.min_share,
             "methods": config.methods,
         },
