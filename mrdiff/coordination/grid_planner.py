@@ -6,8 +6,9 @@ its plan then driven within the car's limits.
 2. Each robot's start and goal go to the nearest free cell not taken by another robot, and
    a pymapf solver (`solver`: "lacam", "wcbs", "cbs", "pibt", "prioritized", "lns") finds
    paths free of vertex and edge conflicts, 4-connected unless `diagonals`.
-3. Each path runs start -> its cells -> goal, its corners cut `smoothing` times (Chaikin),
-   and becomes a trajectory of the same horizon by `timing`:
+3. Each path runs start -> its cells -> goal (with timing "order", straightened by
+   `shortcut`s that stay near its cells), its corners cut `smoothing` times (Chaikin), and
+   becomes a trajectory of the same horizon by `timing`:
    - "order" (default): each robot drives its path within the car's limits, passing each
      cell in the grid plan's order of visits (`mrdiff.coordination.dependency_timing`);
    - "accel": the paths re-timed in priority order, each robot kept apart from those before
@@ -63,19 +64,19 @@ class GridPlannerConfig:
     diagonals: bool = False
     """8-connected moves instead of 4-connected."""
     shortcut: float | None = 0.55
-    """Largest distance (m) a shortcut may stray from the robot's own cell-centre path: each
-    run of waypoints that a straight segment can replace, the segment keeping the body plus
-    `margin` off the walls and within this distance of the cells, is replaced (any-angle
-    string pulling). A shortcut leaves the cells the grid plan kept apart: the robots of a
-    pair that then comes closer than the separation drive their unshortened paths, then
-    their unsmoothed ones, round after round, until no such pair is left. None: no
-    shortcuts."""
+    """With timing "order", the largest distance (m) a shortcut may stray from the robot's own
+    cell-centre path: each run of waypoints that a straight segment can replace, the segment
+    keeping the body plus `margin` off the walls and within this distance of the cells, is
+    replaced (any-angle string pulling). A shortcut leaves the cells the grid plan kept
+    apart: the robots of a pair that then comes closer than the separation drive their
+    unshortened paths, then their unsmoothed ones, round after round, until no such pair is
+    left. None: no shortcuts."""
     smoothing: int = 3
-    corner_reach: float | None = 0.3
-    """Each corner-cutting pass cuts at most this far (m) from a corner, else a quarter of
-    each leg."""
     """Corner-cutting passes over each path: faster corners, but a cut corner also cuts the
     side-steps a grid plan makes to let another robot by."""
+    corner_reach: float | None = 0.3
+    """With timing "order", each corner-cutting pass cuts at most this far (m) from a corner;
+    None (and the other timings): a quarter of each leg."""
     timing: str = "order"
     """How the grid plan becomes a trajectory: "order": each robot drives its smoothed path
     within the car's limits, passing each cell in the grid plan's order of visits
@@ -99,6 +100,8 @@ class GridPlannerConfig:
             raise GridPlanError(f"timing must be one of {TIMINGS}, got {self.timing!r}")
         if self.shortcut is not None and not self.shortcut >= 0:
             raise GridPlanError(f"shortcut must be None or >= 0 m, got {self.shortcut}")
+        if self.corner_reach is not None and not self.corner_reach > 0:
+            raise GridPlanError(f"corner_reach must be None or > 0 m, got {self.corner_reach}")
         if not self.cell > 0 or not self.margin >= 0 or self.smoothing < 0:
             raise GridPlanError(
                 f"need cell > 0, margin >= 0 and smoothing >= 0, got {self.cell}, "
@@ -159,14 +162,21 @@ def _densified(path: np.ndarray, spacing: float) -> np.ndarray:
     return np.concatenate(pieces)
 
 
+def _projections(points: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each point [P, 2] and segment of the polyline path [K >= 2, 2]: how far along the
+    segment its nearest point lies (m) and its distance to it, both [P, K - 1]."""
+    start, d = path[:-1], np.diff(path, axis=0)
+    length2 = np.maximum((d**2).sum(axis=-1), 1e-18)
+    u = np.clip(((points[:, None] - start) * d).sum(axis=-1) / length2, 0.0, 1.0)
+    distance = np.linalg.norm(start + u[..., None] * d - points[:, None], axis=-1)
+    return u * np.sqrt(length2), distance
+
+
 def _point_to_polyline(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     """[P]: the distance of each point [P, 2] to the polyline path [K, 2]."""
     if len(path) < 2:
         return np.linalg.norm(points - path[0], axis=-1)
-    start, d = path[:-1], np.diff(path, axis=0)
-    length2 = np.maximum((d**2).sum(axis=-1), 1e-18)
-    u = np.clip(((points[:, None] - start) * d).sum(axis=-1) / length2, 0.0, 1.0)
-    return np.linalg.norm(start + u[..., None] * d - points[:, None], axis=-1).min(axis=1)
+    return _projections(points, path)[1].min(axis=1)
 
 
 def _stray(a: np.ndarray, b: np.ndarray, path: np.ndarray, spacing: float = 0.05) -> float:
@@ -206,15 +216,12 @@ def waypoint_arcs(path: np.ndarray, arc: np.ndarray, waypoints: np.ndarray) -> n
     of its raw waypoints [K, 2], in order. Waypoint k is looked for no further along than the
     last one's plus the raw way between them: smoothing only shortens, and a path that
     comes back by a cell it left is not mistaken for its later pass."""
-    a, d = path[:-1], np.diff(path, axis=0)
-    length2 = np.maximum((d**2).sum(axis=-1), 1e-18)
     raw = np.linalg.norm(np.diff(waypoints, axis=0), axis=-1)
+    offsets, distances = _projections(waypoints, path)
     out = np.zeros(len(waypoints))
     out[-1] = arc[-1]
     for k in range(1, len(waypoints) - 1):
-        u = np.clip(((waypoints[k] - a) * d).sum(axis=-1) / length2, 0.0, 1.0)
-        along = arc[:-1] + u * np.sqrt(length2)
-        near = np.linalg.norm(a + u[:, None] * d - waypoints[k], axis=-1)
+        along, near = arc[:-1] + offsets[k], distances[k].copy()
         window = (along >= out[k - 1] - 1e-9) & (along <= out[k - 1] + raw[k - 1] + 1e-9)
         near[~window] = np.inf
         out[k] = along[np.argmin(near)] if np.isfinite(near).any() else out[k - 1]
