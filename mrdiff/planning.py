@@ -507,6 +507,8 @@ def _sample_again(model, critic, scenario, maze, method, config, plans, attempt,
     the kept one only when it fails later in the criterion's order (pair, wall, dynamics,
     goal) or passes. Each plan's attempt [R] is the kept sample's, its seconds [R] count
     every sample."""
+    if config.attempts < 2:  # a single sample: nothing to judge here
+        return plans, attempt, seconds
     n, plans = scenario.n_robots, plans.copy()
     goals = scenario.goals()
     best = len(FAILURE_REASONS)
