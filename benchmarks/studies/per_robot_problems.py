@@ -23,7 +23,7 @@ from collections import Counter
 import numpy as np
 import yaml
 
-from benchmarks.common import ROOT, argument_parser, cpu_name, stored
+from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
 from mrdiff.evaluation.stats import wilson_interval
@@ -32,7 +32,6 @@ from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
-HORIZON = 176  # the paper profile's, when the diffusion model is not loaded
 
 
 def summary(name: str, planner: str, results: list) -> dict:
@@ -74,7 +73,7 @@ def main() -> None:
 
     torch.set_num_threads(2)
     model = from_checkpoint(stored("diffusion_checkpoint")) if "model" in args.planners else None
-    horizon = model.horizon if model else HORIZON
+    horizon = model.horizon if model else HORIZON  # the paper profile's without a model
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
