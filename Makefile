@@ -26,8 +26,10 @@ lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+# Two workers, a test file each at a time (files share fixtures): the suite is mostly
+# single-threaded Dagster and MLflow work, 19 min serial against 15 on the 2-core machine.
 test: lint
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 # The main job: every asset with the paper profile, then the summary of what it made and
 # of its checks (also when a check failed; the exit status is the job's).

@@ -166,8 +166,10 @@ def browser():
         if os.environ.get("CI"):
             pytest.fail(f"{reason}; the browser tests must run in CI", pytrace=False)
         pytest.skip(reason)
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
+    # The pages load while the other test worker trains: 5 s (Playwright's default) is short.
+    expect.set_options(timeout=60_000)
     with sync_playwright() as playwright:
         chromium = playwright.chromium.launch(
             executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=60_000
