@@ -1,6 +1,8 @@
 """Problem sets of per-robot problems, the conflict and places terms, and the two planners
 that solve them (the diffusion model's and the classical grid planner)."""
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -17,6 +19,7 @@ from mrdiff.coordination.grid_planner import (
     shortcut_path,
     waypoint_arcs,
 )
+from mrdiff.coordination.lanes import keep_right
 from mrdiff.coordination.per_robot import (
     ModelPlannerConfig,
     blockers,
@@ -27,9 +30,10 @@ from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.evaluation.execution import joint_runs
 from mrdiff.evaluation.success import joint_success
-from mrdiff.evaluation.validity import body_route_length, segment_clearance
+from mrdiff.evaluation.validity import body_route_length, plan_validity, segment_clearance
 from mrdiff.guidance.conflict import conflict_cost
 from mrdiff.guidance.place import OthersPlacesTerm
+from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import Maze, load_maze
 from mrdiff.scenarios.problem_sets import ProblemError, ProblemSetConfig, problem_set, split_sets
 
@@ -182,6 +186,16 @@ def test_the_model_planner_returns_a_judged_plan_from_each_start_to_its_goal():
     fewer = sample_paths(model, starts, goals, OPEN, ModelPlannerConfig(sampling_steps=4), seed=1)
     np.testing.assert_array_equal(every, past)
     assert not np.allclose(every, fewer)
+    # Lanes: one draw, each path shifted to its right where the shifted path is wall-safe.
+    once = ModelPlannerConfig(wall_safety=WallSafetyConfig(attempts=1))
+    plain = sample_paths(model, starts, goals, OPEN, once, seed=1)
+    laned = sample_paths(
+        model, starts, goals, OPEN, dataclasses.replace(once, lane_offset=0.5), seed=1
+    )
+    shifted = np.stack([keep_right(p, OPEN, 0.5, clearance=once.lane_clearance) for p in plain])
+    safe = plan_validity(shifted, starts, goals, OPEN)["wall_safe"]
+    assert safe.any() and not np.allclose(laned, plain)
+    np.testing.assert_array_equal(laned, np.where(safe[:, None, None], shifted, plain))
 
 
 def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell():

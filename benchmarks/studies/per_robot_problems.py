@@ -48,6 +48,7 @@ def summary(name: str, planner: str, results: list) -> dict:
         if wins
         else None,
         "median_seconds": round(float(np.median([r.seconds for r in results])), 2),
+        "successes": [bool(r.verdict["success"]) for r in results],
     }
 
 
@@ -60,7 +61,16 @@ def main() -> None:
     parser.add_argument("--count", type=int, help="the first COUNT problems of each set")
     parser.add_argument("--time-limit", type=float, default=60.0)
     parser.add_argument(
-        "--sampling-steps", type=int, help="the model planner's DDPM steps (default: all)"
+        "--sampling-steps",
+        type=int,
+        default=ModelPlannerConfig.sampling_steps,
+        help="the model planner's DDPM steps (0: all of the model's)",
+    )
+    parser.add_argument(
+        "--lane-offset",
+        type=float,
+        default=ModelPlannerConfig.lane_offset,
+        help="the model planner's keep-right shift of each path (m; 0: off)",
     )
     parser.add_argument(
         "--planners", nargs="+", default=["model", "grid"], choices=["model", "grid"]
@@ -77,7 +87,11 @@ def main() -> None:
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
-    model_config = ModelPlannerConfig(criterion=criterion, sampling_steps=args.sampling_steps)
+    model_config = ModelPlannerConfig(
+        criterion=criterion,
+        sampling_steps=args.sampling_steps or None,
+        lane_offset=args.lane_offset,
+    )
     grid_config = GridPlannerConfig(criterion=criterion)
     print(f"{cpu_name()}; split {args.split} (seed {split['seed']})", flush=True)
     rows = []

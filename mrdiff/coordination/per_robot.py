@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from mrdiff.coordination.lanes import keep_right
 from mrdiff.coordination.retiming import RetimingConfig, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
@@ -62,6 +63,11 @@ class ModelPlannerConfig:
     """Distance the conflict term pushes below (m)."""
     conflict_window: int = 5
     """Timesteps before and after the same t that the conflict term also keeps clear of."""
+    lane_offset: float = 0.0
+    """Shift of each sampled path to the right of its direction of travel, so that opposing
+    streams pass on separate lanes (m; `mrdiff.coordination.lanes`; 0: off)."""
+    lane_clearance: float = 0.33
+    """Distance from every wall that the lane shift keeps (m): the body and a margin."""
     retiming: RetimingConfig = field(
         default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
     )
@@ -80,7 +86,7 @@ class ModelPlannerConfig:
             raise ValueError(f"rounds must be >= 1, got {self.rounds}")
         if self.sampling_steps is not None and self.sampling_steps < 1:
             raise ValueError(f"sampling_steps must be None or >= 1, got {self.sampling_steps}")
-        for name in ("place_scale", "conflict_scale"):
+        for name in ("place_scale", "conflict_scale", "lane_offset", "lane_clearance"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.conflict_margin <= 0 or self.conflict_window < 0:
@@ -171,12 +177,24 @@ def sample_paths(
             guide=Guide(model, guidance, terms, n_robots=1),
             steps=steps,
         ).numpy()[..., :2]
-        paths[pending] = fresh
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]
+        if config.lane_offset > 0:
+            fresh, safe = _in_lanes(fresh, safe, starts[chosen], goals[chosen], maze, config)
+        paths[pending] = fresh
         pending = pending[~safe]
         if not len(pending):
             break
     return paths
+
+
+def _in_lanes(paths, safe, starts, goals, maze, config):
+    """The paths shifted into their lanes where the shifted path is wall-safe too; the
+    others as sampled."""
+    shifted = np.stack(
+        [keep_right(p, maze, config.lane_offset, clearance=config.lane_clearance) for p in paths]
+    )
+    kept = plan_validity(shifted, starts, goals, maze)["wall_safe"]
+    return np.where(kept[:, None, None], shifted, paths), safe | kept
 
 
 def plan_with_model(

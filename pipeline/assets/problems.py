@@ -55,6 +55,7 @@ class ProblemPlansConfig(EdgeConfig):
     time_limit: float = library_field(SuccessCriterion, "time_limit", gt=0)
     rounds: int = library_field(ModelPlannerConfig, "rounds", ge=1)
     sampling_steps: int | None = library_field(ModelPlannerConfig, "sampling_steps", ge=1)
+    lane_offset: float = library_field(ModelPlannerConfig, "lane_offset", ge=0)
     grid_solver: str = library_field(GridPlannerConfig, "solver")
     seed: int = Field(0, description="Seed of the model planner's noise.")
 
@@ -78,7 +79,10 @@ def problem_plans(
     criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
     model_config = config.library(
         lambda: ModelPlannerConfig(
-            rounds=config.rounds, sampling_steps=config.sampling_steps, criterion=criterion
+            rounds=config.rounds,
+            sampling_steps=config.sampling_steps,
+            lane_offset=config.lane_offset,
+            criterion=criterion,
         )
     )
     grid_config = config.library(

@@ -1,0 +1,54 @@
+"""Lanes: each robot's path shifted to the right of its direction of travel (keep right).
+
+Two groups that meet head-on in a corridor both take the route the model learnt, on one line;
+a timing can then keep them apart only by making one group wait for the other's whole passage.
+With every path shifted by `offset` to its right, opposing streams pass on lanes 2 * offset
+apart, and only robots going the same way share a lane. The shift shrinks where a wall on the
+right is nearer than `clearance`, and it ramps to nothing within `ramp` of the start and the
+goal, which stay exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d, uniform_filter1d
+
+from mrdiff.maze import Maze
+
+__all__ = ["keep_right"]
+
+# Timesteps over which the direction of travel is averaged, and the shift evened out.
+DIRECTION_WINDOW = 15
+SHIFT_WINDOW = 9
+# Shifts tried between 0 and the offset, at each state.
+SHIFT_LEVELS = 9
+
+
+def keep_right(
+    path: np.ndarray, maze: Maze, offset: float, *, clearance: float, ramp: float = 1.0
+) -> np.ndarray:
+    """The path [H, 2] shifted up to `offset` (m) to its right. At each state the shift is at
+    most the largest of SHIFT_LEVELS levels that, with every smaller level, keeps `clearance`
+    from every wall (a state already nearer is not shifted); a shift between two levels is
+    not measured, so a caller judges the shifted path's wall safety (the model planner does)."""
+    path = np.asarray(path, dtype=float)
+    if offset <= 0 or len(path) < 3:
+        return path.copy()
+    smooth = uniform_filter1d(path, DIRECTION_WINDOW, axis=0, mode="nearest")
+    direction = np.gradient(smooth, axis=0)
+    norm = np.linalg.norm(direction, axis=1, keepdims=True)
+    direction = np.divide(direction, norm, out=np.zeros_like(direction), where=norm > 0)
+    right = np.stack([direction[:, 1], -direction[:, 0]], axis=1)
+    levels = np.linspace(0.0, offset, SHIFT_LEVELS)
+    clear = np.stack([maze.sdf(path + level * right) >= clearance for level in levels], axis=1)
+    # The largest level with every smaller one clear too: the shift never jumps a wall.
+    reachable = np.cumprod(clear, axis=1).sum(axis=1)
+    shift = levels[np.maximum(reachable, 1) - 1]
+    shift = minimum_filter1d(shift, SHIFT_WINDOW, mode="nearest")
+    shift = uniform_filter1d(shift, SHIFT_WINDOW, mode="nearest")
+    home = np.minimum(
+        np.linalg.norm(path - path[0], axis=1), np.linalg.norm(path - path[-1], axis=1)
+    )
+    shift = shift * np.clip(home / ramp, 0.0, 1.0) if ramp > 0 else shift
+    shift[0] = shift[-1] = 0.0
+    return path + shift[:, None] * right
