@@ -8,14 +8,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from mrdiff.maze import Maze, load_maze
-from mrdiff.plots.maps import (
-    draw_maze,
-    plot_joint_plans,
-    plot_maze_route,
-    plot_rates,
-    plot_success_by_team,
-    plot_sweep,
-)
+from mrdiff.plots.charts import plot_rates, plot_success_by_team, plot_sweep
+from mrdiff.plots.maps import draw_maze, plot_joint_plans, plot_maze_route
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Matplotlib figures of mazes and routes (Agg canvas, no pyplot state)."""
+"""Figures drawn over the maze: its walls, routes, plans, coverage and value fields."""
 
 from __future__ import annotations
 
@@ -10,25 +10,17 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from mrdiff.evaluation.metrics import nearest_neighbour_distance
 from mrdiff.maze import Maze
+from mrdiff.plots.canvas import ROUTE_COLOUR, WALL_COLOUR, figure
 
 __all__ = [
     "draw_maze",
     "plot_maze_route",
-    "plot_curve",
     "plot_coverage",
-    "plot_histogram",
-    "plot_robot_curves",
     "plot_value_field",
     "plot_plans",
     "plot_joint_plans",
-    "plot_nearest_neighbour",
-    "plot_rates",
 ]
-
-WALL_COLOUR = "0.55"
-ROUTE_COLOUR = "tab:blue"
 
 
 def draw_maze(ax: Axes, maze: Maze) -> None:
@@ -126,31 +118,9 @@ def plot_maze_route(
     return fig
 
 
-def _figure(size=(6, 4), dpi: int = 110) -> tuple[Figure, Axes]:
-    fig = Figure(figsize=size, dpi=dpi)
-    FigureCanvasAgg(fig)
-    return fig, fig.add_subplot()
-
-
-def plot_curve(
-    steps, values, *, title: str, ylabel: str, xlabel: str = "env steps", ylim=None
-) -> Figure:
-    """One training curve (e.g. the rolling success rate, window 50 episodes)."""
-    fig, ax = _figure()
-    ax.plot(np.asarray(steps), np.asarray(values), color=ROUTE_COLOUR, linewidth=1.8)
-    ax.set_title(title)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    if ylim is not None:
-        ax.set_ylim(*ylim)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return fig
-
-
 def plot_coverage(maze: Maze, x: np.ndarray, y: np.ndarray, *, cell: float = 0.5) -> Figure:
     """Heatmap of visited positions over the maze (log counts per cell), walls on top."""
-    fig, ax = _figure(size=(7, 6.2))
+    fig, ax = figure(size=(7, 6.2))
     x0, y0, x1, y1 = maze.arena
     bins = [np.arange(x0, x1 + cell, cell), np.arange(y0, y1 + cell, cell)]
     counts, _, _ = np.histogram2d(np.asarray(x), np.asarray(y), bins=bins)
@@ -164,36 +134,6 @@ def plot_coverage(maze: Maze, x: np.ndarray, y: np.ndarray, *, cell: float = 0.5
     draw_maze(ax, maze)
     fig.colorbar(image, ax=ax, label="log(1 + states per cell)", shrink=0.85)
     ax.set_title(f"coverage of {len(np.asarray(x)):,} states")
-    fig.tight_layout()
-    return fig
-
-
-def plot_histogram(values: np.ndarray, *, title: str, xlabel: str, bins: int = 30) -> Figure:
-    """Histogram of one quantity (e.g. geodesic route lengths)."""
-    fig, ax = _figure()
-    ax.hist(np.asarray(values), bins=bins, color=ROUTE_COLOUR, alpha=0.85)
-    ax.set_title(title)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("count")
-    fig.tight_layout()
-    return fig
-
-
-def plot_robot_curves(
-    x, values, *, title: str, ylabel: str, xlabel: str = "env steps", labels=None
-) -> Figure:
-    """One line per robot: values [T, N] against x [T] (e.g. distance to formation target)."""
-    values = np.asarray(values, dtype=float)
-    fig, ax = _figure()
-    for i in range(values.shape[1]):
-        label = labels[i] if labels is not None else f"robot {i}"
-        ax.plot(np.asarray(x), values[:, i], linewidth=1.6, label=label, gid=f"robot_{i}")
-    ax.set_title(title)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -213,7 +153,7 @@ def plot_value_field(
     grad [len(y), len(x), 2]; others [k, 2] are the robots held fixed (black dots); slots,
     when given, marks the robot's formation place (a cross).
     """
-    fig, ax = _figure(size=(6.4, 5.6))
+    fig, ax = figure(size=(6.4, 5.6))
     image = ax.pcolormesh(x, y, value, cmap="viridis", shading="nearest")
     fig.colorbar(image, ax=ax, label="V(s)", shrink=0.85)
     norm = np.linalg.norm(grad, axis=-1, keepdims=True)
@@ -238,7 +178,7 @@ def plot_plans(
     maze: Maze, plans: np.ndarray, starts: np.ndarray, goals: np.ndarray, *, title: str
 ) -> Figure:
     """Trajectories [B, H, 2] over the maze, one colour each; stars at starts, circles at goals."""
-    fig, ax = _figure(size=(7, 7))
+    fig, ax = figure(size=(7, 7))
     draw_maze(ax, maze)
     colours = [f"C{i % 10}" for i in range(len(plans))]
     for plan, start, goal, colour in zip(plans, starts, goals, colours, strict=True):
@@ -265,142 +205,6 @@ def plot_joint_plans(maze: Maze, panels: dict, goals: np.ndarray, *, title: str)
             ax.plot(*goals[i], marker="o", markersize=8, color=colour, linestyle="none")
         ax.set_title(name)
     axes[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
-
-
-def plot_nearest_neighbour(panels: dict, *, threshold: float, title: str) -> Figure:
-    """Each robot's distance to its nearest other robot over t, one panel per method:
-    panels maps a title to positions [N, H, 2]; the interference threshold drawn."""
-    fig = Figure(figsize=(5.2 * len(panels), 3.8), dpi=110)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
-    for ax, (name, positions) in zip(axes, panels.items(), strict=True):
-        nearest = nearest_neighbour_distance(np.asarray(positions, dtype=float))
-        for i, gaps in enumerate(nearest):
-            ax.plot(gaps, color=f"C{i % 10}", linewidth=1.3, label=f"robot {i}")
-        ax.axhline(threshold, color="black", linestyle="--", linewidth=1.0)
-        ax.text(1, threshold, f" rho_agent {threshold:.3f} m", va="bottom", fontsize=8)
-        under = 100 * (nearest < threshold).mean()
-        ax.set_title(f"{name}: {under:.1f} % of robot-steps under rho_agent")
-        ax.set_xlabel("t (step)")
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("nearest other robot (m)")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
-
-
-def plot_rates(summary, *, title: str) -> Figure:
-    """R_agent and R_obs (mean with a std error bar) per method, from `summarise`'s rows."""
-    fig = Figure(figsize=(8, 4), dpi=110)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    methods = list(summary["method"])
-    for ax, name, label in zip(
-        axes, ("r_agent", "r_obs"), ("R_agent (%)", "R_obs (%)"), strict=True
-    ):
-        means, stds = summary[f"{name}_mean"], summary[f"{name}_std"].fillna(0.0)
-        ax.bar(methods, means, yerr=stds, capsize=5, color=[f"C{i}" for i in range(len(methods))])
-        ax.set_ylabel(label)
-        ax.grid(axis="y", alpha=0.3)
-        ax.tick_params(axis="x", labelrotation=15)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
-
-
-def plot_success_by_team(summary, *, title: str) -> Figure:
-    """Share of collision-free joint plans (%) against the team size, one line per method,
-    with its Wilson interval as error bars, from `summarise`'s rows (n_robots, success,
-    success_low, success_high)."""
-    fig, ax = _figure((6.5, 4.2))
-    for i, (method, rows) in enumerate(summary.sort_values("n_robots").groupby("method")):
-        rate = 100 * rows.success.to_numpy()
-        spread = [rate - 100 * rows.success_low.to_numpy(), 100 * rows.success_high - rate]
-        ax.errorbar(
-            rows.n_robots, rate, yerr=spread, fmt="o-", capsize=4, label=method, color=f"C{i}"
-        )
-    ax.set(xlabel="robots N", ylabel="collision-free joint plans (%)", ylim=(-3, 103), title=title)
-    ax.set_xticks(sorted(summary.n_robots.unique()))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
-def plot_sweep(summary, *, chosen: float, title: str) -> Figure:
-    """R_agent and R_obs (mean +- std) against lambda, one line per scenario, from
-    `sweep_summary`; the chosen lambda marked."""
-    fig = Figure(figsize=(8, 4), dpi=110)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    summary = summary.assign(scenario=summary.get("scenario", "validation"))
-    scales = summary["guidance_scale"].to_numpy(float)
-    # Linear up to the smallest lambda swept, logarithmic above: 0 and 0.002 ... 100 all show.
-    linthresh = scales[scales > 0].min() if (scales > 0).any() else 1.0
-    for ax, name, label in zip(
-        axes, ("r_agent", "r_obs"), ("R_agent (%)", "R_obs (%)"), strict=True
-    ):
-        for scenario, rows in summary.groupby("scenario", sort=False):
-            means, stds = rows[f"{name}_mean"], rows[f"{name}_std"].fillna(0.0)
-            ax.errorbar(rows["guidance_scale"], means, yerr=stds, marker="o", capsize=4)
-            ax.lines[-1].set_label(str(scenario))
-        ax.axvline(chosen, color="C3", linestyle="--", label=f"chosen lambda = {chosen:g}")
-        ax.set_xscale("symlog", linthresh=linthresh)
-        ax.set_xlim(-0.5 * linthresh, max(scales.max(), linthresh) * 1.5)  # no negative half
-        ax.set_xlabel("lambda")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return fig
-
-
-def plot_seed_study(rows, summary, *, title: str) -> Figure:
-    """One scenario over training seeds: per method, one point per seed and the mean with
-    its interval, for R_agent, R_obs, the drop against the baseline and the collision-free
-    rate; ``rows`` from `seed_rows`, ``summary`` from `over_seeds`."""
-    panels = (
-        ("r_agent", "R_agent (%)"),
-        ("r_obs", "R_obs (%)"),
-        ("r_agent_delta", "R_agent - baseline (points)"),
-        ("success_pct", "collision-free plans (%)"),
-    )
-    fig = Figure(figsize=(12, 3.8), dpi=110)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(panels))
-    methods = list(summary["method"])
-    seeds = sorted(rows["seed"].unique())
-    offsets = np.linspace(-0.25, 0.25, len(seeds)) if len(seeds) > 1 else np.zeros(1)
-    for ax, (name, label) in zip(axes, panels, strict=True):
-        for m, method in enumerate(methods):
-            mine = rows[rows.method == method].set_index("seed")
-            for s, seed in enumerate(seeds):
-                if seed in mine.index:
-                    ax.plot(m + offsets[s], mine.loc[seed, name], "o", color=f"C{s}", ms=4)
-            mean = summary.iloc[m]
-            spread = [
-                [mean[f"{name}_mean"] - mean[f"{name}_ci_low"]],
-                [mean[f"{name}_ci_high"] - mean[f"{name}_mean"]],
-            ]
-            ax.errorbar(
-                m + 0.4, mean[f"{name}_mean"], yerr=spread, fmt="D", color="black", capsize=4, ms=5
-            )
-        ax.set_xticks(range(len(methods)), methods)
-        ax.tick_params(axis="x", labelrotation=20, labelsize=7)
-        ax.set_ylabel(label)
-        ax.grid(axis="y", alpha=0.3)
-    axes[2].axhline(0, color="black", lw=0.8)
-    axes[3].set_ylim(-3, 103)
-    for s, seed in enumerate(seeds):
-        axes[0].plot([], [], "o", color=f"C{s}", label=f"seed {seed}")
-    axes[0].errorbar([], [], yerr=[], fmt="D", color="black", label="mean, 95 % t interval")
-    axes[0].legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
     return fig

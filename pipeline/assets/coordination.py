@@ -14,7 +14,8 @@ from mrdiff.critics.joint import (
     separation_rates,
     value_field,
 )
-from mrdiff.plots.maps import plot_robot_curves, plot_value_field
+from mrdiff.plots.charts import plot_robot_curves
+from mrdiff.plots.maps import plot_value_field
 from mrdiff.rl.mappo import CriticKind, MappoConfig, train_mappo
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig

@@ -16,7 +16,8 @@ from mrdiff.guidance.wall_safety import (
     held_out_trips,
     held_out_validity,
 )
-from mrdiff.plots.maps import plot_curve, plot_plans
+from mrdiff.plots.charts import plot_curve
+from mrdiff.plots.maps import plot_plans
 from mrdiff.sim.limits import car_dynamics
 from pipeline.assets.single_agent import trajectories
 from pipeline.defaults import library_field

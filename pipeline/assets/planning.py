@@ -33,12 +33,8 @@ from mrdiff.planning import (
     load_scenario,
     plan_scenario,
 )
-from mrdiff.plots.maps import (
-    plot_joint_plans,
-    plot_nearest_neighbour,
-    plot_rates,
-    plot_success_by_team,
-)
+from mrdiff.plots.charts import plot_nearest_neighbour, plot_rates, plot_success_by_team
+from mrdiff.plots.maps import plot_joint_plans
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
 from pipeline.defaults import library_field

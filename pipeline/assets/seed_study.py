@@ -21,7 +21,7 @@ import dagster as dg
 import pandas as pd
 
 from mrdiff.evaluation.seeds import over_seeds, seed_rows, seed_study_markdown
-from mrdiff.plots.maps import plot_seed_study
+from mrdiff.plots.charts import plot_seed_study
 from pipeline.assets.coordination import MappoCriticConfig, mappo_critic
 from pipeline.assets.diffusion import DiffusionStageConfig, diffusion_checkpoint
 from pipeline.assets.planning import GuidedPlansConfig, guided_plans, metric_table

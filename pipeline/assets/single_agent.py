@@ -14,7 +14,8 @@ from mrdiff.data import (
 )
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
-from mrdiff.plots.maps import plot_coverage, plot_curve, plot_histogram
+from mrdiff.plots.charts import plot_curve, plot_histogram
+from mrdiff.plots.maps import plot_coverage
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
 from pipeline.defaults import library_field

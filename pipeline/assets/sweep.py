@@ -23,7 +23,7 @@ from mrdiff.evaluation.plans import sweep_summary as summarise_sweep
 from mrdiff.evaluation.reports import sweep_markdown
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning import TEST_SCENARIOS, PlanningConfig, plan_scenario
-from mrdiff.plots.maps import plot_sweep
+from mrdiff.plots.charts import plot_sweep
 from pipeline.assets.planning import checked_scenarios, critic_fitting, known_space
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, field_error, maze_digest
