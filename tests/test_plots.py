@@ -169,3 +169,12 @@ def test_success_lines_carry_the_rates_at_every_team_size():
     assert list(lines["best"].get_xdata()) == [4, 8, 16]
     assert list(lines["best"].get_ydata()) == pytest.approx([100.0, 90.0, 100.0])
     assert list(lines["baseline"].get_ydata()) == [0.0, 0.0, 0.0]
+    # Another share by its columns: the best method's bars end at its Wilson interval.
+    strict = summary.rename(
+        columns={"success": "strict", "success_low": "low", "success_high": "high"}
+    )
+    fig = plot_success_by_team(strict, title="strict", columns=("strict", "low", "high"))
+    (best,) = [c for c in fig.axes[0].containers if c.get_label() == "best"]
+    low, high = wilson_interval(9, 10)
+    segment = best.lines[2][0].get_segments()[1]  # the error bar at 8 robots
+    assert segment[:, 1] == pytest.approx([100 * low, 100 * high])

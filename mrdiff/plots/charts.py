@@ -105,24 +105,33 @@ def plot_rates(summary, *, title: str) -> Figure:
         ax.bar(methods, means, yerr=stds, capsize=5, color=[f"C{i}" for i in range(len(methods))])
         ax.set_ylabel(label)
         ax.grid(axis="y", alpha=0.3)
-        ax.tick_params(axis="x", labelrotation=15)
+        ax.tick_params(axis="x", labelrotation=35)
+        for label in ax.get_xticklabels():
+            label.set_horizontalalignment("right")
     fig.suptitle(title)
     fig.tight_layout()
     return fig
 
 
-def plot_success_by_team(summary, *, title: str) -> Figure:
-    """Share of collision-free joint plans (%) against the team size, one line per method,
-    with its Wilson interval as error bars, from `summarise`'s rows (n_robots, success,
-    success_low, success_high)."""
+def plot_success_by_team(
+    summary,
+    *,
+    title: str,
+    columns: tuple[str, str, str] = ("success", "success_low", "success_high"),
+    ylabel: str = "collision-free joint plans (%)",
+) -> Figure:
+    """A share of joint plans (%) against the team size, one line per method, with its Wilson
+    interval as error bars, from `summarise`'s rows: n_robots and `columns`, the share and
+    its interval's ends (the strict criterion's are strict_success, strict_low, strict_high)."""
+    share, low, high = columns
     fig, ax = figure((6.5, 4.2))
     for i, (method, rows) in enumerate(summary.sort_values("n_robots").groupby("method")):
-        rate = 100 * rows.success.to_numpy()
-        spread = [rate - 100 * rows.success_low.to_numpy(), 100 * rows.success_high - rate]
+        rate = 100 * rows[share].to_numpy()
+        spread = [rate - 100 * rows[low].to_numpy(), 100 * rows[high].to_numpy() - rate]
         ax.errorbar(
             rows.n_robots, rate, yerr=spread, fmt="o-", capsize=4, label=method, color=f"C{i}"
         )
-    ax.set(xlabel="robots N", ylabel="collision-free joint plans (%)", ylim=(-3, 103), title=title)
+    ax.set(xlabel="robots N", ylabel=ylabel, ylim=(-3, 103), title=title)
     ax.set_xticks(sorted(summary.n_robots.unique()))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

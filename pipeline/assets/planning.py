@@ -266,7 +266,7 @@ def critic_fitting(stored: dict, scenarios: list[Scenario], op: str):
 
 
 @dg.asset(
-    code_version="5",  # 5: the strict criterion's verdict and failures by reason
+    code_version="6",  # 6: the team-size figure counts by the strict criterion
     owners=["team:mrdiff"],
     group_name=GROUP,
     kinds={"parquet", "mlflow"},
@@ -287,7 +287,10 @@ def metric_table(context: dg.AssetExecutionContext, mlflow: MlflowTracking) -> d
             for name in summary.scenario.unique()
         }
         figures["success_by_team"] = plot_success_by_team(
-            summary, title="collision-free joint plans against the team size (95 % Wilson)"
+            summary,
+            title="joint plans passing the strict criterion (95 % Wilson)",
+            columns=("strict_success", "strict_low", "strict_high"),
+            ylabel="strict successes (%)",
         )
         return StageResult(
             value=metrics,
