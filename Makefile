@@ -26,8 +26,8 @@ lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-# Two workers, a test file each at a time (files share fixtures): the suite is mostly
-# single-threaded Dagster and MLflow work, 19 min serial against 15 on the 2-core machine.
+# Two workers, a test file each at a time (files share fixtures), the slow files first and
+# torch at one thread a worker (tests/conftest.py): 7 min on the 2-core machine.
 test: lint
 	$(PY) -m pytest -q -n 2 --dist loadfile
 

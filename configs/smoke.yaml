@@ -36,6 +36,8 @@ ops:
     config:
       repeats: 2
       success_repeats: 3
+      sampling_steps: 32        # respaced from the model's 256: the paper's full chain is 8x longer
+      retiming_restarts: 2
   metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
     config:
       min_reduction: -100.0

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import torch
 
-__all__ = ["flush_subnormals", "torch_threads"]
+__all__ = ["cap_torch_threads", "flush_subnormals", "torch_threads"]
 
 
 def flush_subnormals() -> None:
@@ -30,3 +30,22 @@ def torch_threads(threads: int) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(previous)
+
+
+def cap_torch_threads(limit: int) -> None:
+    """Make ``torch.set_num_threads(n)`` set min(n, limit) in this process from now on, and
+    set the limit now: for a process that shares the cores with others (a dask worker, a
+    test worker), since the stages set their own thread counts."""
+    set_threads = torch.set_num_threads
+    if getattr(set_threads, "capped_at", None) is None:
+
+        def capped(threads: int) -> None:
+            set_threads(max(1, min(int(threads), capped.capped_at)))
+
+        torch.set_num_threads = capped
+    torch.set_num_threads.capped_at = limit
+    torch.set_num_threads(limit)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # only allowed before torch's first parallel work
+        pass

@@ -128,29 +128,12 @@ def seed_study_executor(init_context) -> RunScopedDaskExecutor:
 
 def dask_setup(worker) -> None:
     """Worker preload: torch uses at most the worker's threads, whatever a stage asks for."""
+    from mrdiff.numerics import cap_torch_threads  # torch only in the workers
+
     cap_torch_threads(int(os.environ.get(WORKER_THREADS_ENV) or worker.state.nthreads))
     # dask cannot size a step's Dagster events (@records refuse iteration) and warns three
     # times a step before it falls back to an estimate, which is all it needs.
     logging.getLogger("distributed.sizeof").setLevel(logging.ERROR)
-
-
-def cap_torch_threads(limit: int) -> None:
-    """Make ``torch.set_num_threads(n)`` set min(n, limit), and set the limit now."""
-    import torch
-
-    set_threads = torch.set_num_threads
-    if getattr(set_threads, "capped_at", None) is None:
-
-        def capped(threads: int) -> None:
-            set_threads(max(1, min(int(threads), capped.capped_at)))
-
-        torch.set_num_threads = capped
-    torch.set_num_threads.capped_at = limit
-    torch.set_num_threads(limit)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # only allowed before torch's first parallel work
-        pass
 
 
 def worker_environment(threads: int, base: dict | None = None) -> dict[str, str]:

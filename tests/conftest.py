@@ -1,9 +1,27 @@
 """Shared fixtures: an isolated mrdiff home with a real MLflow sqlite store."""
 
+import os
 import shutil
 from pathlib import Path
 
 import pytest
+
+
+def pytest_configure(config):
+    """Each pytest-xdist worker's torch takes one thread, whatever a stage asks for (the
+    stages ask for two): two workers on two cores with two threads each oversubscribe them,
+    as two sweep runs did (docs/decisions.md, "Operating it")."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        from mrdiff.numerics import cap_torch_threads
+
+        cap_torch_threads(1)
+
+
+def pytest_collection_modifyitems(items):
+    """The files marked slow first, each file's tests in their order: pytest-xdist hands the
+    files to its workers in this order, and short files left for the end keep both busy to
+    the last minute instead of one waiting out a long file."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture(scope="session")

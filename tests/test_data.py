@@ -20,6 +20,8 @@ from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
 from mrdiff.sim.car import ROBOT_RADIUS
 
+pytestmark = pytest.mark.slow
+
 H = 6
 MAX_STEP = TrajectoryConfig().max_step  # 3 m/s x 0.14 s
 

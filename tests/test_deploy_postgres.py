@@ -23,6 +23,8 @@ import yaml
 from contracts import ASSETS
 from tiny_profile import write_tiny_config
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parent.parent
 DEPLOY_YAML = REPO / "deploy" / "dagster.yaml"
 # The dagster script beside the interpreter running pytest (.venv/bin).

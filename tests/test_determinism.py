@@ -16,6 +16,7 @@ from typing import Any
 
 import dagster as dg
 import pandas as pd
+import pytest
 import torch
 from conftest import fresh_home
 from contracts import ASSETS
@@ -25,6 +26,8 @@ from pipeline import home as mrdiff_home
 from pipeline.definitions import defs
 from pipeline.storage import VersionedIOManager, read_entry, read_record
 from pipeline.tracking import MlflowTracking
+
+pytestmark = pytest.mark.slow
 
 # Every asset, each after its inputs.
 LINEAGE = tuple(ASSETS)

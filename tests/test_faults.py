@@ -38,6 +38,8 @@ from pipeline.storage import (
 )
 from pipeline.tracking import HTTP_ENV_DEFAULTS, MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 # Every asset and check of the code location, as `make run` materialises them.
 ASSETS = list(defs.assets)
 CHECKS = list(defs.asset_checks)

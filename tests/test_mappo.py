@@ -27,6 +27,8 @@ from mrdiff.rl.mappo import (
     train_mappo,
 )
 
+pytestmark = pytest.mark.slow
+
 OFFSETS = np.asarray(PAPER_OFFSETS)
 PAPER = dataclasses.replace(MappoConfig(), critic="joint")  # the set critic: test_set_critic
 # A small budget (~20 s here): enough for the critic to learn that formation pays.

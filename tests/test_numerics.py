@@ -1,3 +1,6 @@
+import subprocess
+import sys
+
 import torch
 
 from mrdiff.numerics import flush_subnormals, torch_threads
@@ -17,3 +20,16 @@ def test_torch_threads_restores_the_count():
     with torch_threads(1):
         assert torch.get_num_threads() == 1
     assert torch.get_num_threads() == before
+
+
+def test_a_capped_process_sets_at_most_its_cap_whatever_a_stage_asks_for():
+    # In a fresh process: the cap stays for the process's life.
+    code = (
+        "import torch\n"
+        "from mrdiff.numerics import cap_torch_threads\n"
+        "cap_torch_threads(1)\n"
+        "torch.set_num_threads(2)\n"  # what the diffusion and planning stages ask for
+        "print(torch.get_num_threads())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1"

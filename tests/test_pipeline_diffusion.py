@@ -20,6 +20,8 @@ from pipeline.edge import ConfigFieldError
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 OPS = {k: TINY_OPS[k] for k in ("single_agent_policy", "trajectories")}
 OPS |= {k: TINY_OPS[k] for k in ("diffusion_checkpoint", "diffusion_checkpoint_plan_quality")}
 

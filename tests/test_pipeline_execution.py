@@ -22,6 +22,8 @@ from pipeline.definitions import defs
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 ASSETS = list(defs.assets)
 EXECUTION = {"executed_plans", "execution_table"}
 
@@ -72,12 +74,12 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     executed = load_latest(instance, "executed_plans")
     keys = ["scenario", "method", "repeat", "agent", "t"]
     joined = plans.merge(executed, on=keys, suffixes=("_plan", ""), validate="one_to_one")
-    assert len(joined) == len(plans) == len(executed) == 5 * 2 * (4 + 8 + 16) * 176
+    assert len(joined) == len(plans) == len(executed) == 5 * 2 * (4 + 8) * 176
     np.testing.assert_array_equal(joined.plan_x, joined.x_plan)  # each car drove its own plan
     assert (executed[executed.t == 0].tracking_error_m < 0.01).all()  # placed at the start
     table = load_latest(instance, "execution_table")
     metrics = load_latest(instance, "metric_table")
-    assert len(table) == 5 * 2 * 3  # methods x repeats x scenarios
+    assert len(table) == 5 * 2 * 2  # methods x repeats x scenarios
     planned = table.merge(metrics, on=["scenario", "method", "repeat"], suffixes=("", "_m"))
     np.testing.assert_allclose(planned.r_agent_planned, planned.r_agent_m)
     for column in ("car_contact_pct", "wall_contact_pct", "goal_reach_pct"):
@@ -97,8 +99,8 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     )
     logged = {a.path for a in client.list_artifacts(run_id, "figures")}
     gif = meta["gif_artifact"].value
-    assert {"figures/executed_paper.png", "figures/executed_team16.png", gif} <= logged
-    assert gif == "figures/execution_team16_collision_cost_profiled_r0.gif"  # the profile's
+    assert {"figures/executed_paper.png", "figures/executed_team8.png", gif} <= logged
+    assert gif == "figures/execution_team8_collision_cost_profiled_r0.gif"  # the profile's
     with open(meta["gif"].value, "rb") as f:
         assert f.read(6) == b"GIF89a"
     assert "data:image/png;base64," in meta["figure_executed_paper"].value
@@ -107,7 +109,7 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
         materialisation(first, "execution_table")["figure_execution_paper"].value
     )
     assert "| paper | guided |" in summary and "car-car contact %" in summary
-    assert "| team16 | guided |" in summary
+    assert "| team8 | guided |" in summary
     checks = {e.check_name: e.passed for e in first.get_asset_check_evaluations()}
     assert checks["tracking_error"] and checks["goal_reach"]
 

@@ -16,6 +16,8 @@ from pipeline.assets.coordination import (
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 ASSETS = [mappo_critic, mappo_formation_error]
 # A tiny profile (a few seconds): an untrained team, so the check's threshold is lifted.
 # The set critic trains 7 team sizes, one copy each here: 51 rows a step, 3 updates.

@@ -11,6 +11,8 @@ from pipeline.definitions import defs
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 ASSETS = list(defs.assets)
 
 
@@ -47,12 +49,12 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     metrics = load_latest(instance, "metric_table")
     methods = TINY_PIPELINE_OPS["guided_plans"]["config"]["methods"]
     assert set(plans.method) == set(methods)
-    # methods x repeats x robots (paper, team8, team16) x H
-    assert len(plans) == len(methods) * 2 * (4 + 8 + 16) * 176
-    assert len(metrics) == len(methods) * 2 * 3 and (metrics.goal_error_m < 1e-4).all()
+    # methods x repeats x robots (paper, team8) x H
+    assert len(plans) == len(methods) * 2 * (4 + 8) * 176
+    assert len(metrics) == len(methods) * 2 * 2 and (metrics.goal_error_m < 1e-4).all()
     assert metrics.collision_free.dtype == bool and metrics.paired.all()
     (table,) = first.asset_materializations_for_node("metric_table")
-    for name in ("paper", "team8", "team16"):
+    for name in ("paper", "team8"):
         assert f"| {name} | guided |" in table.metadata["table_summary"].value
         assert "data:image/png;base64," in table.metadata[f"figure_rates_{name}"].value
     # MLflow holds the metric summary of the metric_table run.

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import dagster as dg
+import pytest
 import yaml
 from tiny_profile import materialize_tiny
 
@@ -15,6 +16,8 @@ from pipeline import home
 from pipeline.assets.problems import SETS
 from pipeline.problem_sets import defs as problem_defs
 from pipeline.storage import load_latest
+
+pytestmark = pytest.mark.slow
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

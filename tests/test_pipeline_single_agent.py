@@ -24,6 +24,8 @@ from pipeline.definitions import defs
 from pipeline.storage import VersionedIOManager, load_latest
 from pipeline.tracking import MlflowTracking
 
+pytestmark = pytest.mark.slow
+
 ASSETS = [single_agent_policy, trajectories, policy_held_out_success, trajectories_valid]
 # A quick profile: a weak policy is enough to exercise every path.
 POLICY = {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 16}

@@ -25,6 +25,8 @@ from pipeline.seed_cluster import SCHEDULER_ENV, SeedCluster
 from pipeline.seed_runs import study_run_config
 from pipeline.storage import StoreError, load_latest
 
+pytestmark = pytest.mark.slow
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SEEDED = [a.key.to_user_string() for a in SEED_ASSETS]
 SUMMARY = dg.AssetKey(["seed_study", "summary"])
@@ -122,18 +124,6 @@ def test_plans_below_one_is_refused_with_the_value():
         and "--plans takes an integer >= 1" in out.stderr
         and "got 0" in out.stderr
     )
-
-
-def test_a_worker_caps_the_threads_a_stage_asks_torch_for():
-    code = (
-        "import torch\n"
-        "from pipeline.seed_cluster import cap_torch_threads\n"
-        "cap_torch_threads(1)\n"
-        "torch.set_num_threads(2)\n"  # what the diffusion and planning stages ask for
-        "print(torch.get_num_threads())\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "1"
 
 
 def test_the_executor_names_the_missing_scheduler(monkeypatch):

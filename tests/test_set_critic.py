@@ -258,9 +258,12 @@ def test_a_warm_up_trains_its_sizes_first_then_every_size(trained):
     assert only_phase == ("the rows", config.ppo)
 
 
-def test_the_initial_weights_do_not_follow_the_process_thread_count():
+def test_the_initial_weights_do_not_follow_the_process_thread_count(monkeypatch):
     # Torch's orthogonal init (a QR) gives other bits at 1 and 2 threads; MAPPO builds its
-    # agent at its own thread count, so the process's count must change no weight.
+    # agent at its own thread count, so the process's count must change no weight. A test
+    # worker's cap of one thread (conftest.py) is lifted, or both counts would be one.
+    if hasattr(torch.set_num_threads, "capped_at"):
+        monkeypatch.setattr(torch.set_num_threads, "capped_at", 2)
     one_update = dataclasses.replace(SMALL, ppo=dataclasses.replace(SMALL.ppo, total_steps=1))
     previous = torch.get_num_threads()
     try:

@@ -4,6 +4,7 @@ import os
 import subprocess
 
 import dagster as dg
+import pytest
 from contracts import ASSETS
 from tiny_profile import TINY_PIPELINE_OPS, write_tiny_config
 
@@ -12,6 +13,8 @@ from pipeline.definitions import defs
 from pipeline.stale import main, rerun_selection, sync_status
 from pipeline.storage import VersionedIOManager
 from pipeline.tracking import MlflowTracking
+
+pytestmark = pytest.mark.slow
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

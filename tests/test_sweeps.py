@@ -16,6 +16,8 @@ from pipeline.assets.sweep import PartitionEntry, check_one_sweep
 from pipeline.storage import StoreError, load_latest
 from pipeline.sweeps import defs as sweep_defs
 
+pytestmark = pytest.mark.slow
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 

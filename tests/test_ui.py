@@ -27,6 +27,8 @@ from ui_servers import (
     start_mlflow_server,
 )
 
+pytestmark = pytest.mark.slow
+
 # The tiny policy is untrained; the held-out check is lifted like the others (tiny_profile
 # wins if it lifts it itself).
 RUN_CONFIG = {

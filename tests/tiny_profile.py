@@ -26,8 +26,17 @@ TINY_OPS = {
             "max_step_ratio": 1e6,
         }
     },
+    # Short episodes and one larger team evaluated: the evaluation episodes, not the
+    # training, are most of this stage's time.
     "mappo_critic": {
-        "config": {"total_steps": 3072, "num_envs": 8, "num_steps": 32, "eval_episodes": 4}
+        "config": {
+            "total_steps": 3072,
+            "num_envs": 8,
+            "num_steps": 32,
+            "max_steps": 60,
+            "eval_episodes": 4,
+            "eval_team_sizes": [8],
+        }
     },
     "mappo_critic_formation_error": {
         "config": {"max_formation_error": 100.0, "max_goal_distance": 100.0}
@@ -41,8 +50,10 @@ TINY_PIPELINE_OPS = {
     # The paper's three methods, the best coordination method and its MAPPO counterpart
     # (every method's planning is tested in tests/test_coordination.py); untrained plans
     # wander: no re-timing restarts.
+    # Two of the three shipped scenarios: 16 robots would double the planning and the cars.
     "guided_plans": {
         "config": {
+            "scenarios": ["paper", "team8"],
             "methods": [
                 "baseline",
                 "guided",
@@ -61,7 +72,7 @@ TINY_PIPELINE_OPS = {
     },
     "metric_table_strict_success": {"config": {"min_success": {}, "default_min_success": 0.0}},
     # Untrained plans jump and cross walls: the cars cannot follow them.
-    "executed_plans": {"config": {"gif_stride": 25}},
+    "executed_plans": {"config": {"gif_stride": 25, "gif_scenario": "team8"}},
     "executed_plans_tracking_error": {"config": {"max_mean_error": 1000.0}},
     "executed_plans_goal_reach": {"config": {"min_share": 0.0}},
     "executed_plans_clean_runs": {"config": {"min_share": 0.0}},
