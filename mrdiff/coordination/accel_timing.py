@@ -68,22 +68,25 @@ def accel_timing_index(
     # A step of v' quanta reaches m from m - v'; out of range reads the padding column.
     source_m = np.where(m[None] >= speeds[:, None], m[None] - speeds[:, None], size)
     changes = np.array([-1, 0, 1])  # v' - v
-    source_v = np.clip(speeds[None] - changes[:, None], 0, top)  # [3, V]
-    valid_v = (speeds[None] - changes[:, None] >= 0) & (speeds[None] - changes[:, None] <= top)
+    source_v = speeds[None] - changes[:, None]  # [3, V]
+    valid_v = (source_v >= 0) & (source_v <= top)
     capped = speeds[:, None] > np.minimum(
         speed_cap[None], speed_cap[np.minimum(source_m, size - 1)]
     )
+    # costs' last column is padding that stays inf: a step from out of range, or from a speed
+    # outside [0, top], reads it through one flat index per (change, v', m').
     costs = np.full((top + 1, size + 1), np.inf)
     costs[0, 0] = lag[0, 0]
+    flat = np.where(
+        valid_v[:, :, None], np.clip(source_v, 0, top)[:, :, None] * (size + 1) + source_m, size
+    )  # [3, V, M + 1]
+    blocked = np.where(capped, np.inf, 0.0)  # added: exact, and inf where capped
     choice = np.zeros((horizon, top + 1, size), dtype=np.int8)
     for t in range(1, horizon):
-        arriving = costs[source_v[:, :, None], source_m[None]]  # [3, V, M + 1]
-        arriving[~valid_v] = np.inf
+        arriving = costs.take(flat)  # [3, V, M + 1]
         best = arriving.argmin(axis=0)
-        new = np.take_along_axis(arriving, best[None], axis=0)[0] + lag[t][None]
-        new[capped] = np.inf
+        costs[:, :size] = arriving.min(axis=0) + lag[t][None] + blocked
         choice[t] = best
-        costs[:, :size] = new
     last = costs[: 2 if stop_at_goal else top + 1, size - 1]
     if not np.isfinite(last).any():
         return None
