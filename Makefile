@@ -27,7 +27,7 @@ lint: install
 	$(VENV)/bin/ruff format --check .
 
 # Two workers, a test file each at a time (files share fixtures), the slow files first and
-# torch at one thread a worker (tests/conftest.py): 7 min on the 2-core machine.
+# torch at one thread a worker (tests/conftest.py): 7-10 min on the 2-core machine.
 test: lint
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
