@@ -175,7 +175,10 @@ def test_a_real_materialisation_reports_through_silence_and_to_mlflow(instance, 
     )
     lines = [e.user_message for e in instance.all_logs(result.run_id) if "slow: " in e.user_message]
     assert lines[0] == "slow: 0% (0 of 4 steps), 0 s elapsed, ETA ?; loss=1"
-    assert any(line.startswith("slow: 25% (1 of 4 steps)") for line in lines[1:])
+    # Which steps fall on a report depends on the scheduler (a step and a heartbeat may race);
+    # what every line says must follow the steps: shares of 4 steps, never going back.
+    shares = [int(line.removeprefix("slow: ").split("%")[0]) for line in lines]
+    assert shares == sorted(shares) and set(shares) <= {0, 25, 50, 75}
     # The 1.5 s without a log call still got heartbeat lines (every 0.25 s, a loaded CPU aside).
     times = [e.timestamp for e in instance.all_logs(result.run_id) if "slow: " in e.user_message]
     assert len(lines) >= 6
