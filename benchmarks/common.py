@@ -42,7 +42,7 @@ def argument_parser(doc: str) -> argparse.ArgumentParser:
 def refuse_test_scenarios(parser: argparse.ArgumentParser, scenarios: Sequence[str], what: str):
     """Exit through parser.error when a test scenario (paper, team8, team16) is among
     scenarios: settings are `what` on validation scenarios only."""
-    from mrdiff.planning import TEST_SCENARIOS
+    from mrdiff.scenarios.scenario import TEST_SCENARIOS
 
     tested = [s for s in scenarios if s in TEST_SCENARIOS]
     if tested:
@@ -198,7 +198,7 @@ def grid_team(n: int, spacing: float):
     """A team of n robots on a `spacing` m grid crossing the paper maze from (-10, -10) to
     (10, 10) along the shared route."""
     from mrdiff.envs.formation import grid_offsets
-    from mrdiff.planning import Scenario
+    from mrdiff.scenarios.scenario import Scenario
 
     offsets = tuple(tuple(float(v) for v in o) for o in grid_offsets(n, spacing=spacing))
     return Scenario(name=f"grid{n}", start=(-10.0, -10.0), goal=(10.0, 10.0), offsets=offsets)
@@ -217,7 +217,7 @@ def route_plans(
 
     from mrdiff.evaluation.oracle import oracle_plans
     from mrdiff.maze import load_maze
-    from mrdiff.planning import load_scenario
+    from mrdiff.scenarios.scenario import load_scenario
 
     scenario = load_scenario(scenario_name)
     maze = load_maze(scenario.maze)
@@ -307,7 +307,8 @@ def team16_plans(methods: Sequence[str], repeats: int, threads: int | None = Non
     """(seconds, plan table) of `repeats` plans of each of methods on team16 in one batch
     (attempts 1, the profile's settings, `threads` torch threads or the profile's), after a
     one-plan warm-up, on the latest diffusion_checkpoint and mappo_critic."""
-    from mrdiff.planning import load_scenario, plan_scenario
+    from mrdiff.planning.planner import plan_scenario
+    from mrdiff.scenarios.scenario import load_scenario
 
     model, critic = latest_models()
     scenario = load_scenario("team16")

@@ -8,6 +8,7 @@ validation:
   count: 8
   kinds: [random, swap, crossing]
   sizes: [4, 8, 16, 32]
+  extra: [{kind: random, n_robots: 64, count: 4}]   # the curve's far end, no target
 test:
   seed: 20261227
   count: 20

@@ -11,12 +11,16 @@ go through the helpers below, which name the field the same way.
 import hashlib
 import json
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, get_args
 
 import dagster as dg
 import pydantic
 
+from mrdiff.guidance import GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze, shipped_mazes
+from mrdiff.planning.methods import METHODS
+from mrdiff.planning.planner import check_methods_fit
+from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario
 
 T = TypeVar("T")
 
@@ -81,3 +85,44 @@ def upstream_metadata(context: dg.AssetExecutionContext, asset: str, key: str) -
         return None
     entry = event.asset_materialization.metadata.get(key)
     return None if entry is None else entry.value
+
+
+def known_space(space: str) -> str:
+    """The guidance space, or a ValueError naming the accepted ones (a config validator)."""
+    if space not in get_args(GuidanceSpace):
+        raise ValueError(
+            f"unknown guidance_space {space!r}; accepted: {list(get_args(GuidanceSpace))}"
+        )
+    return space
+
+
+def known_methods(methods: list[str]) -> list[str]:
+    """The methods, or a ValueError naming the unknown ones and the accepted ones (a list of
+    Literal is not a Dagster config type, so the check is a validator)."""
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
+    return methods
+
+
+def checked_scenarios(
+    entries: list[str], *, op: str, field: str = "scenarios", methods: tuple[str, ...] = ()
+) -> tuple[list[Scenario], dict[str, Maze]]:
+    """The scenarios and their mazes, each start and goal checked free and `methods` checked
+    to fit each, before any compute; a bad entry is reported as ``op``'s config ``field``."""
+    scenarios, mazes = [], {}
+    for entry in entries:
+        try:
+            scenario = load_scenario(entry)
+            maze = load_maze(scenario.maze)
+            scenario.validate(maze)
+            check_methods_fit(scenario, methods)
+        except (ScenarioError, MazeError) as exc:
+            raise field_error(op, field, entry, str(exc)) from None
+        if scenario.name in mazes:
+            names = [s.name for s in scenarios]
+            accepted = f"scenario names must be distinct; {scenario.name!r} is already {names}"
+            raise field_error(op, field, entry, accepted)
+        scenarios.append(scenario)
+        mazes[scenario.name] = maze
+    return scenarios, mazes

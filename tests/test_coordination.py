@@ -21,7 +21,9 @@ from mrdiff.guidance import GuidanceConfig, JointGuide
 from mrdiff.guidance.place import place_cost
 from mrdiff.guidance.separation import separation_cost
 from mrdiff.maze import Maze
-from mrdiff.planning import METHOD_SPECS, METHODS, PlanningConfig, Scenario, plan_scenario
+from mrdiff.planning.methods import METHOD_SPECS, METHODS, PlanningConfig
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import Scenario
 from mrdiff.sim.limits import CarLimits
 
 SEPARATION = 0.01

@@ -5,7 +5,11 @@ import pandas as pd
 import pyarrow as pa
 import pytest
 
-from mrdiff.data import (
+from mrdiff.evaluation.validity import swept_clearance
+from mrdiff.maze import load_maze
+from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
+from mrdiff.rl.ppo import PPOConfig
+from mrdiff.rl.trajectories import (
     TRAJECTORY_SCHEMA,
     TrajectoryConfig,
     arrival_steps,
@@ -14,10 +18,6 @@ from mrdiff.data import (
     to_table,
     trajectory_problems,
 )
-from mrdiff.evaluation.validity import swept_clearance
-from mrdiff.maze import load_maze
-from mrdiff.rl.maze_policy import MazePolicyConfig, train_maze_policy
-from mrdiff.rl.ppo import PPOConfig
 from mrdiff.sim.car import ROBOT_RADIUS
 
 pytestmark = pytest.mark.slow

@@ -3,7 +3,6 @@ import pandas as pd
 import pytest
 import torch
 
-from mrdiff.data import to_table
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion, from_checkpoint
 from mrdiff.diffusion.schedule import NoiseSchedule
 from mrdiff.diffusion.spline import (
@@ -14,6 +13,7 @@ from mrdiff.diffusion.spline import (
 )
 from mrdiff.diffusion.training import train_diffusion, trajectory_array
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
+from mrdiff.rl.trajectories import to_table
 
 
 def test_linear_schedule_against_a_hand_computation():

@@ -3,7 +3,7 @@ import pytest
 
 from mrdiff.evaluation.oracle import oracle_metrics, oracle_plans, route_plan, shortest_route
 from mrdiff.maze import Maze, load_maze
-from mrdiff.planning import load_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def test_route_plan_timings_on_a_hand_polyline():

@@ -97,29 +97,6 @@ def test_an_edited_scenario_file_is_replanned(instance, tmp_path):
     assert plans[plans.agent == 0].goal_x.iloc[0] == 11.0  # 10 + the 1 m offset
 
 
-def test_a_joint_critic_refuses_a_team_it_was_not_trained_for_before_planning():
-    """A team of 8 with the 4-robot joint critic fails as a config error that
-    names the scenario and the way out, before any plan is made."""
-    from mrdiff.critics.joint import Critic
-    from mrdiff.planning import load_scenario
-    from pipeline.assets.planning import critic_fitting
-    from pipeline.edge import ConfigFieldError
-
-    joint = Critic(4, hidden=8)
-    stored = {
-        "config": {"critic": "joint", "ppo": {"hidden": 8}},
-        "dims": {"n_agents": 4},
-        "critic_state_dict": joint.net.state_dict(),
-    }
-    scenarios = [load_scenario("paper"), load_scenario("team8")]
-    with pytest.raises(ConfigFieldError) as info:
-        critic_fitting(stored, scenarios, "guided_plans")
-    message = str(info.value)
-    assert "guided_plans.config.scenarios = 'team8' is not accepted" in message
-    assert "trained for 4 robots; this plan has 8" in message and "critic: set" in message
-    assert critic_fitting(stored, scenarios[:1], "guided_plans").n_agents == 4
-
-
 def test_the_strict_success_check_holds_each_scenario_to_its_share():
     import pandas as pd
 

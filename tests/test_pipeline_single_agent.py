@@ -10,8 +10,8 @@ import torch
 from contracts import LINEAGE
 from mlflow import MlflowClient
 
-from mrdiff.data import to_table
 from mrdiff.rl.maze_policy import MazePolicyConfig
+from mrdiff.rl.trajectories import to_table
 from pipeline import home
 from pipeline.assets.single_agent import (
     PolicyCheckConfig,

@@ -11,14 +11,9 @@ from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig, JointGuide, clip_per_state
 from mrdiff.joint_state import block_dim
 from mrdiff.maze import Maze, load_maze
-from mrdiff.planning import (
-    PLAN_SCHEMA,
-    PlanningConfig,
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    plan_scenario,
-)
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.planning.planner import PLAN_SCHEMA, plan_scenario, plan_scenarios
+from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario
 
 OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))
 HORIZON = 16
@@ -311,3 +306,19 @@ def test_a_diverging_guide_is_an_error_not_a_zero_rate():
         plan_scenario(model, _formation_x_critic(), scenario, wild)
     with pytest.raises(ValueError, match="NaN or inf"):
         interference(np.full((2, 3, 2), np.nan), np.zeros((2, 2)), OPEN)
+
+
+def test_every_scenario_is_checked_before_the_first_plan():
+    """A team of 8 with the 4-robot joint critic is refused, naming the scenario and the
+    way out, before `paper` (listed first) is planned; without the value term it plans."""
+    model, scenarios = _model(), [load_scenario("paper"), load_scenario("team8")]
+    config = PlanningConfig(methods=("baseline", "guided"), repeats=1, success_repeats=1)
+    done = []
+    with pytest.raises(ScenarioError) as info:
+        plan_scenarios(model, Critic(4, hidden=8), scenarios, config, progress=done.append)
+    message = str(info.value)
+    assert "scenario 'team8': the critic was trained for 4 robots; this plan has 8" in message
+    assert "critic: set" in message and done == []
+    baseline = PlanningConfig(methods=("baseline",), repeats=1, success_repeats=1)
+    plans = plan_scenarios(model, Critic(4, hidden=8), scenarios, baseline)
+    assert plans.groupby("scenario").agent.nunique().to_dict() == {"paper": 4, "team8": 8}

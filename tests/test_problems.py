@@ -7,15 +7,9 @@ import yaml
 
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.maze import load_maze
-from mrdiff.planning import (
-    PlanningConfig,
-    Scenario,
-    ScenarioError,
-    check_methods_fit,
-    load_scenario,
-    plan_scenario,
-    scenario_from_dict,
-)
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.planning.planner import check_methods_fit, plan_scenario
+from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
 SWAP = """
 name: swap
@@ -95,3 +89,13 @@ def test_problems_plan_without_the_critic_and_refuse_the_methods_that_need_one()
     np.testing.assert_allclose(last[["goal_x", "goal_y"]].to_numpy(), last[["x", "y"]].to_numpy())
     with pytest.raises(ScenarioError, match="gives each robot its own goal"):
         plan_scenario(model, None, scenario, PlanningConfig(repeats=2, success_repeats=2))
+
+
+def test_the_critic_is_held_to_the_team_only_by_the_methods_that_use_its_value():
+    from mrdiff.critics.joint import Critic
+
+    critic, team8 = Critic(4, hidden=8), load_scenario("team8")
+    with pytest.raises(ScenarioError, match=r"'team8': the critic was trained for 4 robots; this"):
+        check_methods_fit(team8, ("baseline", "guided"), critic)
+    check_methods_fit(team8, ("baseline", "collision_cost_profiled"), critic)
+    check_methods_fit(load_scenario("paper"), ("guided",), critic)

@@ -6,11 +6,11 @@ import dagster as dg
 import pytest
 from mlflow import MlflowClient
 
-from mrdiff.data import TrajectoryConfig
 from mrdiff.diffusion.model import DiffusionConfig
-from mrdiff.planning import PlanningConfig
+from mrdiff.planning.methods import PlanningConfig
 from mrdiff.rl.mappo import MappoConfig
 from mrdiff.rl.maze_policy import MazePolicyConfig
+from mrdiff.rl.trajectories import TrajectoryConfig
 from pipeline import home, progress
 from pipeline.assets.coordination import MappoCriticConfig
 from pipeline.assets.diffusion import DiffusionStageConfig

@@ -7,10 +7,10 @@ import pytest
 
 from mrdiff.coordination.retiming import (
     RetimingConfig,
-    _cheapest_timing,
-    _delay_timing,
-    _near_steps,
     arc_lengths,
+    cheapest_timing,
+    delay_timing,
+    near_steps,
     points_along,
 )
 from mrdiff.evaluation.metrics import step_distances
@@ -52,7 +52,7 @@ def test_the_speed_profile_search_is_the_cell_by_cell_dp(seed):
     grid = np.round(grid, 1)
     blocked = rng.random((horizon, size)) < 0.15
     blocked[0, 0] = blocked[-1, -1] = False
-    got = _cheapest_timing(grid, arc, blocked, width)
+    got = cheapest_timing(grid, arc, blocked, width)
     want = reference_timing(grid, arc, blocked, width)
     if want is None:
         assert got is None
@@ -63,7 +63,7 @@ def test_the_speed_profile_search_is_the_cell_by_cell_dp(seed):
 def test_the_speed_profile_search_reports_a_blocked_corridor():
     blocked = np.zeros((10, 20), dtype=bool)
     blocked[5, :] = True  # no point of the path is free at t = 5
-    assert _cheapest_timing(np.arange(20.0), np.arange(10.0), blocked, 3) is None
+    assert cheapest_timing(np.arange(20.0), np.arange(10.0), blocked, 3) is None
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -78,7 +78,7 @@ def test_near_steps_is_the_exact_point_to_segment_check(seed):
     along = np.clip((ap * ab).sum(-1) / (ab**2).sum(-1), 0.0, 1.0)
     distance = np.linalg.norm(ap - along[..., None] * ab, axis=-1)
     want = (distance < radius).any(axis=1).T  # [H - 1, M]
-    np.testing.assert_array_equal(_near_steps(points, fixed, radius), want)
+    np.testing.assert_array_equal(near_steps(points, fixed, radius), want)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -101,7 +101,7 @@ def test_the_delay_search_takes_the_smallest_delay_that_keeps_apart(seed):
         if step_distances(fixed - candidate).min() >= config.separation:
             want = candidate
             break
-    got = _delay_timing(path, fixed, config)
+    got = delay_timing(path, fixed, config)
     if want is None:
         assert got is None
     else:

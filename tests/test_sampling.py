@@ -9,7 +9,9 @@ import torch
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.diffusion.schedule import NoiseSchedule
 from mrdiff.maze import Maze
-from mrdiff.planning import PlanningConfig, Scenario, plan_scenario
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import Scenario
 
 OPEN = Maze("open", (-15.0, -15.0, 15.0, 15.0), np.zeros((0, 4)))
 SMALL = DiffusionConfig(knots=16, n_steps=32, dim=8, dim_mults=(1, 2), torch_threads=1)

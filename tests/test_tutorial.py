@@ -17,7 +17,7 @@ import yaml
 
 from mrdiff.evaluation.oracle import TIMINGS, oracle_metrics
 from mrdiff.maze import load_maze
-from mrdiff.planning import ScenarioError, load_scenario
+from mrdiff.scenarios.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "tutorial_own_maze.md"

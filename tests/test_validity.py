@@ -22,7 +22,7 @@ from mrdiff.guidance.wall_safety import (
     sample_wall_safe,
 )
 from mrdiff.maze import Maze, MazeError, load_maze
-from mrdiff.planning import Scenario, ScenarioError
+from mrdiff.scenarios.scenario import Scenario, ScenarioError
 from mrdiff.sim.car import ROBOT_RADIUS
 
 R = ROBOT_RADIUS

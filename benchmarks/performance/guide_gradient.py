@@ -29,7 +29,8 @@ from benchmarks.common import (
 )
 from mrdiff.critics.team import SetValueNet
 from mrdiff.evaluation.plans import evaluate_plans
-from mrdiff.planning import load_scenario, plan_scenario
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 WRITTEN = SetValueNet._neighbourhood
 

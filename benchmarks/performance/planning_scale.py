@@ -65,7 +65,8 @@ class PeakResident:
 def measure(n: int, method: str, runs: int, threads: int) -> dict:
     """One team size and method, in this process: peak extra MB of the first plan, median
     seconds of the next `runs`."""
-    from mrdiff.planning import PlanningConfig, plan_scenario
+    from mrdiff.planning.methods import PlanningConfig
+    from mrdiff.planning.planner import plan_scenario
 
     model, critic = latest_models()
     scenario = grid_team(n, SPACING)

@@ -19,7 +19,8 @@ import json
 import numpy as np
 
 from benchmarks.common import argument_parser, latest_models, planning_profile, stored
-from mrdiff.planning import load_scenario, plan_scenario
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 COLUMNS = ["x", "y", "vx", "vy"]
 

@@ -66,12 +66,12 @@ def plans_seconds(repeats: int, save: str) -> float:
 def child(args) -> None:
     """One measurement in this process, printed as JSON. plan_scenario flushes subnormals
     itself, so the plain plans run with flush_subnormals made a no-op."""
-    import mrdiff.planning
+    import mrdiff.planning.planner
 
     if args.flush:
         flush_subnormals()
     else:
-        mrdiff.planning.flush_subnormals = lambda: None
+        mrdiff.planning.planner.flush_subnormals = lambda: None
     result = {"neighbourhood_s": neighbourhood_seconds(args.states)}
     if args.mappo:
         result["mappo_s"] = mappo_seconds(args.mappo, args.save)

@@ -29,7 +29,9 @@ from benchmarks.common import (
 )
 from mrdiff.evaluation.execution import execute_plans, execution_metrics
 from mrdiff.evaluation.plans import evaluate_plans, summarise
-from mrdiff.planning import METHODS, load_scenario, plan_scenario
+from mrdiff.planning.methods import METHODS
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def main() -> None:

@@ -32,7 +32,9 @@ from benchmarks.common import (
     with_attempts,
 )
 from mrdiff.evaluation.plans import evaluate_plans, summarise
-from mrdiff.planning import METHODS, load_scenario, plan_scenario
+from mrdiff.planning.methods import METHODS
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def one_plan_seconds(model, critic, scenario, base, method: str, args) -> float:

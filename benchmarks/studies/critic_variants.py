@@ -34,7 +34,8 @@ from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.plans import evaluate_plans
 from mrdiff.evaluation.stats import paired_comparison
-from mrdiff.planning import load_scenario, plan_scenario
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 METHODS = ["baseline", "guided"]
 

@@ -26,7 +26,9 @@ import torch
 from benchmarks.common import argument_parser, latest_models, median_seconds
 from mrdiff.guidance import JointGuide
 from mrdiff.maze import load_maze
-from mrdiff.planning import METHODS, PlanningConfig, load_scenario, plan_scenario
+from mrdiff.planning.methods import METHODS, PlanningConfig
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 TRACED = (224, 160, 96, 64, 32, 8, 3, 1, 0)
 

@@ -23,7 +23,9 @@ from benchmarks.common import argument_parser, latest_models, refuse_test_scenar
 from mrdiff.evaluation.plans import evaluate_plans, summarise
 from mrdiff.guidance import GuidanceConfig
 from mrdiff.maze import load_maze
-from mrdiff.planning import PlanningConfig, load_scenario, plan_scenario
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 from pipeline import home
 
 

@@ -30,7 +30,8 @@ from benchmarks.common import (
 )
 from mrdiff.evaluation.plans import evaluate_plans
 from mrdiff.evaluation.stats import paired_comparison, wilson_interval
-from mrdiff.planning import load_scenario, plan_scenario
+from mrdiff.planning.planner import plan_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def main() -> None:

@@ -27,7 +27,8 @@ from mrdiff.evaluation.validity import plan_validity
 from mrdiff.guidance import JointGuide
 from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import load_maze
-from mrdiff.planning import PlanningConfig, load_scenario
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def main() -> None:

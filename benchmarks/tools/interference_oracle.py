@@ -21,7 +21,7 @@ import json
 from benchmarks.common import argument_parser
 from mrdiff.evaluation.oracle import TIMINGS, oracle_metrics
 from mrdiff.maze import load_maze
-from mrdiff.planning import load_scenario
+from mrdiff.scenarios.scenario import load_scenario
 
 
 def oracle_table(mazes: list[str], scenarios: list[str], horizon: int) -> list[dict]:

@@ -44,6 +44,10 @@ __all__ = [
     "path_order",
     "arc_lengths",
     "points_along",
+    "delay_timing",
+    "profile_timing",
+    "near_steps",
+    "cheapest_timing",
 ]
 
 RetimingKind = Literal["delay", "profile", "accel"]
@@ -149,7 +153,9 @@ def _apart(candidates: np.ndarray, fixed: np.ndarray, separation: float) -> np.n
     return closest.min(axis=(-2, -1)) >= separation
 
 
-def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
+def delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -> np.ndarray | None:
+    """The path [H, 2] driven evenly after the smallest wait at its start that keeps it
+    `config.separation` from every fixed plan [K, H, 2] at every step; None if none does."""
     horizon, arc = len(path), arc_lengths(path)
     length = arc[-1]
     latest = horizon - 1 - int(np.ceil(length / config.max_step))
@@ -167,7 +173,7 @@ def _delay_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     return None
 
 
-def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndarray:
+def near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndarray:
     """[H - 1, M]: grid point m [M, 2] is within `radius` of some fixed robot's step
     t -> t + 1 (fixed [K, H, 2]). Two k-d trees find the pairs of a grid point and a step
     whose midpoint lies within radius + the longest half step (a point within `radius` of a
@@ -192,9 +198,12 @@ def _near_steps(points: np.ndarray, fixed: np.ndarray, radius: float) -> np.ndar
     return near
 
 
-def _profile_timing(
+def profile_timing(
     path: np.ndarray, fixed: np.ndarray, config: RetimingConfig
 ) -> np.ndarray | None:
+    """The path [H, 2] with the speed profile of `cheapest_timing` over a grid along it,
+    kept off the fixed plans [K, H, 2] and within max_step a step, smoothed where the
+    step-wise check allows; None if no timing keeps apart."""
     horizon, arc = len(path), arc_lengths(path)
     length = arc[-1]
     largest = min(config.max_step, config.max_speedup * length / (horizon - 1))
@@ -203,11 +212,11 @@ def _profile_timing(
     points = points_along(path, arc, grid)  # [M, 2]
     blocked = np.zeros((horizon, len(grid)), dtype=bool)
     if len(fixed):
-        near = _near_steps(points, fixed, config.separation + config.margin)
+        near = near_steps(points, fixed, config.separation + config.margin)
         blocked[:-1] |= near
         blocked[1:] |= near
     width = max(1, int(largest / resolution + 1e-9))
-    index = _cheapest_timing(grid, arc, blocked, width)
+    index = cheapest_timing(grid, arc, blocked, width)
     if index is None:
         return None
     # The grid makes steps alternate between multiples of the resolution; smoothing the arc
@@ -231,7 +240,7 @@ def _accel_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     cap = turn_speed_cap(path, arc, grid, quantum, top, config.planned_lateral * dt**2)
     lag = (grid[None] - arc[:, None]) ** 2  # [H, M + 1]
     if len(fixed):
-        near = _near_steps(points_along(path, arc, grid), fixed, config.separation + config.margin)
+        near = near_steps(points_along(path, arc, grid), fixed, config.separation + config.margin)
         lag[:-1][near] = np.inf
         lag[1:][near] = np.inf
     if length == 0:
@@ -243,7 +252,7 @@ def _accel_timing(path: np.ndarray, fixed: np.ndarray, config: RetimingConfig) -
     return candidate if _apart(candidate, fixed, config.separation) else None
 
 
-def _cheapest_timing(
+def cheapest_timing(
     grid: np.ndarray, arc: np.ndarray, blocked: np.ndarray, width: int
 ) -> np.ndarray | None:
     """Grid index [H] of each t on the cheapest timing: from grid point 0 at t = 0 to the
@@ -300,9 +309,7 @@ def retime_robots(
     [K, H, 2]: robots already timed that every robot here keeps apart from as well."""
     positions = np.asarray(positions, dtype=float)
     fixed = np.empty((0, *positions.shape[1:])) if fixed is None else np.asarray(fixed, float)
-    timing = {"delay": _delay_timing, "profile": _profile_timing, "accel": _accel_timing}[
-        config.kind
-    ]
+    timing = {"delay": delay_timing, "profile": profile_timing, "accel": _accel_timing}[config.kind]
     order = list(path_order(positions))
     if config.longest_first:
         order = order[::-1]

@@ -109,12 +109,12 @@ def joint_success(
         raise ValueError(f"goals must be [{positions.shape[0]}, 2], got {goals.shape}")
     if not np.isfinite(positions).all():
         raise ValueError("positions hold NaN or inf: the criterion is undefined")
+    robots = robot_checks(positions, maze, criterion)
     if len(positions) >= 2:
         _, distances = pair_step_distances(positions)
         min_pair = float(distances.min())
     else:
         min_pair = float("inf")
-    robots = robot_checks(positions, maze, criterion)
     goal_error = np.linalg.norm(positions[:, -1] - goals, axis=-1)
     flags = {
         "pair_ok": min_pair >= criterion.separation,

@@ -82,14 +82,14 @@ def segment_clearance(maze: Maze, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
     shape = a.shape[:-1]
     a, b = a.reshape(-1, 2), b.reshape(-1, 2)
-    out = np.minimum(maze.sdf(a), maze.sdf(b))  # the arena edge: its minimum is at an end
+    walls = np.full(len(a), np.inf)
     if len(maze.walls):
         lo, hi = maze.walls[:, :2], maze.walls[:, 2:]
         for k in range(0, len(a), _CHUNK):
             block = slice(k, k + _CHUNK)
-            walls = _box_min_along(a[block], b[block] - a[block], lo, hi).min(axis=-1)
-            out[block] = np.minimum(out[block], walls)
-    return out.reshape(shape)
+            walls[block] = _box_min_along(a[block], b[block] - a[block], lo, hi).min(axis=-1)
+    ends = np.minimum(maze.sdf(a), maze.sdf(b))  # the arena edge: its minimum is at an end
+    return np.minimum(ends, walls).reshape(shape)
 
 
 def swept_clearance(maze: Maze, positions: np.ndarray) -> np.ndarray:

@@ -1,1 +1,2 @@
-"""Shipped scenarios (YAML, package data) and the per-robot problem sets drawn in a maze."""
+"""Scenarios (`scenario`: shipped YAML files of this package, or the user's by path) and the
+per-robot problem sets drawn in a maze (`problem_sets`)."""

@@ -24,7 +24,7 @@ import numpy as np
 
 from mrdiff.evaluation.validity import body_route_length
 from mrdiff.maze import Maze
-from mrdiff.planning import Scenario
+from mrdiff.scenarios.scenario import Scenario
 
 __all__ = [
     "ProblemKind",

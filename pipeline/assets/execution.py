@@ -22,7 +22,7 @@ from mrdiff.evaluation.execution import (
 )
 from mrdiff.evaluation.reports import execution_summary_markdown, execution_summary_numbers
 from mrdiff.maze import load_maze
-from mrdiff.planning import BEST_METHOD
+from mrdiff.planning.methods import BEST_METHOD
 from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
 from mrdiff.sim.car import SimConfig
 from mrdiff.sim.follow import FollowerConfig

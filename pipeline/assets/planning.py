@@ -1,10 +1,9 @@
 """Stages 8 to 10: value-guided planning of the scenario's robots and the interference metrics."""
 
-from typing import ClassVar, get_args
+from typing import ClassVar
 
 import dagster as dg
 import numpy as np
-import pandas as pd
 import pydantic
 from pydantic import Field
 
@@ -21,47 +20,28 @@ from mrdiff.evaluation.plans import (
 )
 from mrdiff.evaluation.reports import metric_summary_markdown, metric_summary_numbers
 from mrdiff.evaluation.success import FAILURE_REASONS
-from mrdiff.guidance import GuidanceConfig, GuidanceSpace
-from mrdiff.maze import Maze, MazeError, load_maze
-from mrdiff.planning import (
-    BEST_METHOD,
-    METHODS,
-    PlanningConfig,
-    Scenario,
-    ScenarioError,
-    check_methods_fit,
-    load_scenario,
-    plan_scenario,
-)
+from mrdiff.guidance import GuidanceConfig
+from mrdiff.planning.methods import BEST_METHOD, METHODS, PlanningConfig
+from mrdiff.planning.planner import plan_scenarios
 from mrdiff.plots.charts import plot_nearest_neighbour, plot_rates, plot_success_by_team
 from mrdiff.plots.maps import plot_joint_plans
+from mrdiff.scenarios.scenario import ScenarioError
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
 from pipeline.defaults import library_field
-from pipeline.edge import EdgeConfig, field_error, maze_digest
+from pipeline.edge import (
+    ConfigFieldError,
+    EdgeConfig,
+    checked_scenarios,
+    known_methods,
+    known_space,
+    maze_digest,
+)
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
 
 GROUP = "planning"
-
-
-def known_space(space: str) -> str:
-    """The guidance space, or a ValueError naming the accepted ones (a config validator)."""
-    if space not in get_args(GuidanceSpace):
-        raise ValueError(
-            f"unknown guidance_space {space!r}; accepted: {list(get_args(GuidanceSpace))}"
-        )
-    return space
-
-
-def known_methods(methods: list[str]) -> list[str]:
-    """The methods, or a ValueError naming the unknown ones and the accepted ones (a list of
-    Literal is not a Dagster config type, so the check is a validator)."""
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
-    return methods
 
 
 class GuidedPlansConfig(EdgeConfig):
@@ -177,7 +157,9 @@ def guided_plans(
     context: dg.AssetExecutionContext, config: GuidedPlansConfig, mlflow: MlflowTracking
 ) -> dg.Output:
     library_config = config.library(config.to_library)  # before anything is loaded
-    scenarios, mazes = checked_scenarios(config.scenarios, methods=library_config.methods)
+    scenarios, mazes = checked_scenarios(
+        config.scenarios, op=config.OP, methods=library_config.methods
+    )
     # The cache key must change when a scenario or maze *file* changes, not only its path.
     resolved = {
         "scenario_definitions": [s.definition() for s in scenarios],
@@ -186,17 +168,17 @@ def guided_plans(
 
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
-        critic = critic_fitting(load_upstream(context, "mappo_critic"), scenarios, "guided_plans")
-        tables, done = [], []
+        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        done = []
 
         def progress(method: str, seconds: float) -> None:
             done.append(method)
             log(len(done), {"plans_done": len(done), "plan_seconds": seconds})
 
-        for scenario in scenarios:
-            maze = mazes[scenario.name]
-            tables.append(plan_scenario(model, critic, scenario, library_config, maze, progress))
-        plans = pd.concat(tables, ignore_index=True)
+        try:
+            plans = plan_scenarios(model, critic, scenarios, library_config, mazes, progress)
+        except ScenarioError as exc:  # raised by the checks, before the first plan
+            raise ConfigFieldError(f"{config.OP}.config.scenarios: {exc}") from None
         seconds = plans.groupby("method").plan_seconds.mean().to_dict()
         log(0, {f"plan_seconds_{m}": s for m, s in seconds.items()})
         figures = {}
@@ -224,45 +206,6 @@ def guided_plans(
 
     params = {**config.model_dump(), **resolved}
     return materialize(context, mlflow, config=params, compute=compute)
-
-
-def checked_scenarios(
-    entries: list[str],
-    *,
-    op: str = "guided_plans",
-    field: str = "scenarios",
-    methods: tuple[str, ...] = (),
-) -> tuple[list[Scenario], dict[str, Maze]]:
-    """The scenarios and their mazes, each start and goal checked free and `methods` checked
-    to fit each, before any compute; a bad entry is reported as ``op``'s config ``field``."""
-    scenarios, mazes = [], {}
-    for entry in entries:
-        try:
-            scenario = load_scenario(entry)
-            maze = load_maze(scenario.maze)
-            scenario.validate(maze)
-            check_methods_fit(scenario, methods)
-        except (ScenarioError, MazeError) as exc:
-            raise field_error(op, field, entry, str(exc)) from None
-        if scenario.name in mazes:
-            names = [s.name for s in scenarios]
-            accepted = f"scenario names must be distinct; {scenario.name!r} is already {names}"
-            raise field_error(op, field, entry, accepted)
-        scenarios.append(scenario)
-        mazes[scenario.name] = maze
-    return scenarios, mazes
-
-
-def critic_fitting(stored: dict, scenarios: list[Scenario], op: str):
-    """The trained critic, once it is checked to take every scenario's team (before any plan
-    is made); else a ConfigFieldError naming the scenario and the way out."""
-    critic = critic_from_state(stored)
-    for scenario in scenarios:
-        try:
-            critic.check_team(scenario.n_robots)
-        except ValueError as exc:
-            raise field_error(op, "scenarios", scenario.name, str(exc)) from None
-    return critic
 
 
 @dg.asset(

@@ -6,18 +6,18 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from mrdiff.data import (
-    TrajectoryConfig,
-    arrival_steps,
-    collect_trajectories,
-    trajectory_problems,
-)
 from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.plots.charts import plot_curve, plot_histogram
 from mrdiff.plots.maps import plot_coverage
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
 from mrdiff.rl.ppo import PPOConfig
+from mrdiff.rl.trajectories import (
+    TrajectoryConfig,
+    arrival_steps,
+    collect_trajectories,
+    trajectory_problems,
+)
 from pipeline.defaults import library_field
 from pipeline.edge import EdgeConfig, maze_file_digest
 from pipeline.stage import StageResult, config_dict, materialize

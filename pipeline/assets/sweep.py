@@ -17,16 +17,25 @@ import pandas as pd
 import pydantic
 from pydantic import Field
 
+from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.plans import choose_guidance_scale, evaluate_plans
 from mrdiff.evaluation.plans import sweep_summary as summarise_sweep
 from mrdiff.evaluation.reports import sweep_markdown
 from mrdiff.guidance import GuidanceConfig
-from mrdiff.planning import TEST_SCENARIOS, PlanningConfig, plan_scenario
+from mrdiff.planning.methods import PlanningConfig
+from mrdiff.planning.planner import plan_scenarios
 from mrdiff.plots.charts import plot_sweep
-from pipeline.assets.planning import checked_scenarios, critic_fitting, known_space
+from mrdiff.scenarios.scenario import TEST_SCENARIOS, ScenarioError
 from pipeline.defaults import library_field
-from pipeline.edge import EdgeConfig, field_error, maze_digest
+from pipeline.edge import (
+    ConfigFieldError,
+    EdgeConfig,
+    checked_scenarios,
+    field_error,
+    known_space,
+    maze_digest,
+)
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import StoreError, load_upstream, read_entry
 from pipeline.tracking import MlflowTracking
@@ -122,11 +131,11 @@ def lambda_sweep(
 
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
-        critic = critic_fitting(load_upstream(context, "mappo_critic"), scenarios, "lambda_sweep")
-        plans = pd.concat(
-            [plan_scenario(model, critic, s, planning, mazes[s.name]) for s in scenarios],
-            ignore_index=True,
-        )
+        critic = critic_from_state(load_upstream(context, "mappo_critic"))
+        try:
+            plans = plan_scenarios(model, critic, scenarios, planning, mazes)
+        except ScenarioError as exc:  # raised by the checks, before the first plan
+            raise ConfigFieldError(f"lambda_sweep.config.scenarios: {exc}") from None
         metrics = evaluate_plans(plans).assign(guidance_scale=scale)
         means = metrics.groupby("scenario")[["r_agent", "r_obs", "plan_seconds"]].mean()
         flat = {f"{s}.{k}_mean": float(v) for s, row in means.iterrows() for k, v in row.items()}

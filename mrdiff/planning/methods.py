@@ -1,0 +1,214 @@
+"""The planning methods and their settings. Methods (`METHOD_SPECS`):
+baseline          no guidance;
+guided            Algorithm 1, the MAPPO value guide (in the clean space);
+guided_clearance  the value guide plus a wall-clearance term from the maze SDF;
+collision_cost    analytic costs only: the separation between robots, the others' starts
+                  and goals kept clear, and the wall term, guided as `guided` is: the
+                  ablation of the learned critic;
+prioritized       robots sampled one after another, each guided away from the fixed plans
+                  of those before it (MMD's prioritized planning);
+retimed           the baseline's paths, each robot delayed at its start, in priority order;
+*_profiled        a method's paths re-timed with a speed profile along each path, in
+                  priority order (`mrdiff.coordination.retiming`); guided_profiled is
+                  guided_clearance with the others' starts and goals kept clear.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal, get_args
+
+from mrdiff.coordination.retiming import RetimingConfig, RetimingKind
+from mrdiff.evaluation.success import SuccessCriterion
+from mrdiff.guidance import GuidanceConfig
+
+__all__ = [
+    "BEST_METHOD",
+    "METHODS",
+    "METHOD_SPECS",
+    "Method",
+    "MethodSpec",
+    "PlanningConfig",
+]
+
+Method = Literal[
+    "baseline",
+    "guided",
+    "guided_clearance",
+    "collision_cost",
+    "prioritized",
+    "retimed",
+    "profiled",
+    "collision_cost_profiled",
+    "guided_profiled",
+]
+METHODS: tuple[str, ...] = get_args(Method)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """How a method plans: its sampler, the terms of its guide, and its re-timing."""
+
+    sampler: Literal["joint", "prioritized"] = "joint"
+    """"joint": every robot in one batch; "prioritized": one robot after another."""
+    value: bool = False
+    """The MAPPO value term (weight guidance.scale)."""
+    clearance: bool = False
+    """The wall-clearance term (weight clearance_scale)."""
+    separation: bool = False
+    """The analytic separation term (weight separation_scale)."""
+    places: bool = False
+    """The term that keeps each robot off the others' starts and goals (weight place_scale)."""
+    retiming: RetimingKind | None = None
+    """Re-time the sampled plans along their paths (`mrdiff.coordination.retiming`)."""
+
+
+METHOD_SPECS: dict[str, MethodSpec] = {
+    "baseline": MethodSpec(),
+    "guided": MethodSpec(value=True),
+    "guided_clearance": MethodSpec(value=True, clearance=True),
+    "collision_cost": MethodSpec(clearance=True, separation=True, places=True),
+    "prioritized": MethodSpec(sampler="prioritized", clearance=True, separation=True),
+    "retimed": MethodSpec(retiming="delay"),
+    "profiled": MethodSpec(retiming="profile"),
+    "collision_cost_profiled": MethodSpec(
+        clearance=True, separation=True, places=True, retiming="profile"
+    ),
+    "guided_profiled": MethodSpec(value=True, clearance=True, places=True, retiming="profile"),
+}
+assert set(METHOD_SPECS) == set(METHODS)
+
+BEST_METHOD: Method = "collision_cost_profiled"
+"""The method the collision-free and execution checks hold to their targets: the one that
+meets the most targets on the validation scenarios, collision-free within its attempts and
+driven by the cars (docs/decisions.md, "Collision-free joint plans")."""
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    """The guided_plans stage; defaults are the paper profile."""
+
+    methods: tuple[Method, ...] = METHODS
+    repeats: int = 10
+    """Paired joint plans per method (the paper's 10) that the interference rates and their
+    paired intervals are taken over: the first `repeats` of the plans."""
+    success_repeats: int = 50
+    """Joint plans, from independent noise, that each of `success_methods` plans and its
+    collision-free rate is taken over (>= repeats; ten give a rate in steps of 10 %)."""
+    success_methods: tuple[Method, ...] = (
+        "collision_cost",
+        "collision_cost_profiled",
+        "guided_profiled",
+    )
+    """Methods planned success_repeats times: the best method, collision_cost_profiled, its
+    MAPPO-guided counterpart, and collision_cost (which shares its samples); the others plan
+    `repeats` joint plans (the MAPPO-guided samplers are the costly ones at 16 robots,
+    docs/decisions.md, "Collision-free joint plans")."""
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
+    terms' weights are `clearance_scale` and `separation_scale` below, applied to the
+    methods that use them)."""
+    clearance_scale: float = 0.001
+    """Weight of the clearance term in the methods that have one; in the clean space large
+    weights make plans zig-zag (docs/decisions.md, "The guided drop")."""
+    separation_scale: float = 0.001
+    """Weight of the separation cost in the methods that have one (chosen on `convoy16`;
+    more pushes robots into walls, docs/decisions.md, "Collision-free joint plans")."""
+    separation_clearance_scale: float = 0.003
+    """Weight of the wall term in the methods with the separation cost: pushed apart, robots
+    reach walls the value guide leaves alone, so it is above clearance_scale (chosen on
+    `convoy16`, docs/decisions.md, "Collision-free joint plans")."""
+    place_scale: float = 0.003
+    """Weight of the term that keeps robots off the others' starts and goals, in the methods
+    that have one (chosen on `block16` and `convoy16`, docs/decisions.md, "Collision-free
+    joint plans")."""
+    attempts: int = 3
+    """Samples a joint plan of `retried_methods` may take: a plan that fails the strict
+    criterion (`mrdiff.evaluation.success.joint_success`: pairs, walls by body, the car's
+    limits, goal) is sampled again from fresh noise, up to this many samples in all, and the
+    sample that gets furthest through the criterion is kept (the earliest of equals); its
+    plan seconds count every attempt (MMD scores a trial by the plan found within its time
+    limit). 1: a single sample."""
+    criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
+    """What a retried joint plan must pass (`mrdiff.evaluation.success`; its time limit is
+    not applied here: plan seconds count every attempt)."""
+    retried_methods: tuple[Method, ...] = ("collision_cost_profiled",)
+    """Methods whose joint plans are sampled again while they fail the criterion: the best method
+    (the others' rates are their first sample's; a MAPPO-guided sample at 16 robots is
+    costly, and the validation ranks by both, docs/decisions.md, "Collision-free joint plans")."""
+    retiming: RetimingConfig = field(default_factory=RetimingConfig)
+    """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
+    sampling_steps: int | None = None
+    """DDPM steps a plan takes, evenly spaced over the model's n_steps with the schedule
+    respaced to them (`TrajectoryDiffusion.sampling_times`); None: all n_steps (the paper's
+    256). Fewer steps plan proportionally faster, and the guides act on fewer steps: the
+    paper profile keeps all (docs/results.md, "Fewer sampling steps")."""
+    seed: int = 0
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown or not self.methods:
+            raise ValueError(f"methods must be a non-empty subset of {METHODS}, got {self.methods}")
+        if self.repeats < 1:
+            raise ValueError(f"repeats must be >= 1, got {self.repeats}")
+        outside = [m for m in self.success_methods if m not in METHODS]
+        if outside:
+            raise ValueError(f"success_methods must be of {METHODS}, got {outside}")
+        outside = [m for m in self.retried_methods if m not in METHODS]
+        if outside:
+            raise ValueError(f"retried_methods must be of {METHODS}, got {outside}")
+        if self.sampling_steps is not None and self.sampling_steps < 1:
+            raise ValueError(
+                f"sampling_steps must be >= 1 or None (all the model's steps), got "
+                f"{self.sampling_steps}"
+            )
+        if self.attempts < 1:
+            raise ValueError(f"attempts must be >= 1 (1: a single sample), got {self.attempts}")
+        if self.success_repeats < self.repeats:
+            raise ValueError(
+                f"success_repeats must be >= repeats ({self.repeats}): the paired repeats are "
+                f"the first of the success repeats; got {self.success_repeats}"
+            )
+        for name in (
+            "clearance_scale",
+            "separation_scale",
+            "separation_clearance_scale",
+            "place_scale",
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            if hasattr(self.guidance, name) and getattr(self.guidance, name) != 0:
+                raise ValueError(
+                    f"guidance.{name} = {getattr(self.guidance, name)} would be ignored: set "
+                    f"PlanningConfig.{name}, the weight of that term in the methods that use it"
+                )
+        needs = [m for m in self.methods if METHOD_SPECS[m].separation]
+        if needs and self.separation_scale == 0:
+            raise ValueError(
+                f"methods {needs} use the separation cost, but separation_scale is 0: set it "
+                "positive or leave those methods out"
+            )
+
+    def plans_of(self, method: str) -> int:
+        """How many joint plans the method plans."""
+        return self.success_repeats if method in self.success_methods else self.repeats
+
+    def guide_config(self, method: str) -> GuidanceConfig | None:
+        """The method's guide, None when it has none."""
+        spec = METHOD_SPECS[method]
+        config = dataclasses.replace(
+            self.guidance,
+            scale=self.guidance.scale if spec.value else 0.0,
+            clearance_scale=(
+                0.0
+                if not spec.clearance
+                else self.separation_clearance_scale
+                if spec.separation
+                else self.clearance_scale
+            ),
+            separation_scale=self.separation_scale if spec.separation else 0.0,
+            place_scale=self.place_scale if spec.places else 0.0,
+        )
+        return None if config.idle else config
