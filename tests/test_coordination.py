@@ -2,6 +2,7 @@
 and place costs, re-timing along paths, and each coordination method on a two-robot case
 where the baseline collides."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -272,7 +273,7 @@ def test_every_method_plans_through_plan_scenario_and_the_retimed_keep_their_pat
         repeats=2,
         success_repeats=3,
         success_methods=methods,
-        separation_scale=0.01,
+        guidance=dataclasses.replace(PlanningConfig().guidance, separation_scale=0.01),
         attempts=1,  # each plan from its repeat's own noise, so the sources compare
     )
     plans = plan_scenario(_tiny_model(), None, scenario, config, maze=OPEN)

@@ -177,21 +177,24 @@ def test_guidance_config_errors_name_the_field():
         )
     with pytest.raises(ValueError, match="methods must be a non-empty subset"):
         PlanningConfig(methods=("baseline", "magic"))
-    # The wall weight has one home: a guide config's own would be silently overridden.
-    with pytest.raises(ValueError, match="guidance.clearance_scale = 2.0 would be ignored"):
-        PlanningConfig(guidance=GuidanceConfig(clearance_scale=2.0))
-    with pytest.raises(ValueError, match="guidance.separation_scale = 0.1 would be ignored"):
-        PlanningConfig(guidance=GuidanceConfig(separation_scale=0.1))
-    with pytest.raises(ValueError, match="guidance.place_scale = 0.1 would be ignored"):
-        PlanningConfig(guidance=GuidanceConfig(place_scale=0.1))
+    # Each weight has one home, guidance; a method that names a term needs its weight.
+    with pytest.raises(
+        ValueError, match=r"\['guided_clearance'\] use the clearance term, but guidance.clear"
+    ):
+        PlanningConfig(methods=("guided", "guided_clearance"), guidance=GuidanceConfig())
+    with pytest.raises(ValueError, match=r"use the places term, but guidance.place_scale is 0"):
+        PlanningConfig(methods=("guided_profiled",), guidance=GuidanceConfig(clearance_scale=0.1))
+    with pytest.raises(ValueError, match="separation_clearance_scale must be >= 0, got -1"):
+        PlanningConfig(separation_clearance_scale=-1)
     with pytest.raises(ValueError, match="place_scale must be >= 0, got -1"):
-        PlanningConfig(place_scale=-1)
+        GuidanceConfig(place_scale=-1)
     with pytest.raises(ValueError, match="place_margin must be positive, got 0"):
         GuidanceConfig(place_margin=0)
     with pytest.raises(ValueError, match="success_repeats must be >= repeats"):
         PlanningConfig(repeats=10, success_repeats=5)
-    with pytest.raises(ValueError, match=r"\['collision_cost'\] use the separation cost, but"):
-        PlanningConfig(methods=("baseline", "collision_cost"), separation_scale=0.0)
+    walls_and_places = GuidanceConfig(clearance_scale=0.1, place_scale=0.1)
+    with pytest.raises(ValueError, match=r"\['collision_cost'\] use the separation term, but"):
+        PlanningConfig(methods=("baseline", "collision_cost"), guidance=walls_and_places)
 
 
 def test_scenario_validation_names_the_robot_and_the_point():
@@ -251,7 +254,7 @@ def test_custom_maze_and_scenario_files_run_through_planning(tmp_path):
         methods=("baseline", "guided", "guided_clearance"),
         repeats=3,
         success_repeats=3,
-        clearance_scale=1.0,
+        guidance=GuidanceConfig(clearance_scale=1.0),
     )
     plans = plan_scenario(model, critic, scenario, config)
     assert set(PLAN_SCHEMA.names) <= set(plans.columns)
@@ -299,8 +302,7 @@ def test_a_diverging_guide_is_an_error_not_a_zero_rate():
         methods=("guided_clearance",),
         repeats=1,
         success_repeats=1,
-        guidance=GuidanceConfig(scale=0.0),
-        clearance_scale=1e30,
+        guidance=GuidanceConfig(scale=0.0, clearance_scale=1e30),
     )
     with pytest.raises(ValueError, match="diverged .* max_gradient"):
         plan_scenario(model, _formation_x_critic(), scenario, wild)

@@ -63,7 +63,8 @@ def main() -> None:
     model, critic = latest_models()
     base = with_attempts(planning_profile(args.methods), args.attempts, args.methods)
     if args.place_scale is not None:
-        base = dataclasses.replace(base, place_scale=args.place_scale)
+        guidance = dataclasses.replace(base.guidance, place_scale=args.place_scale)
+        base = dataclasses.replace(base, guidance=guidance)
     teams = (
         [load_scenario(name) for name in args.scenarios]
         if args.scenarios

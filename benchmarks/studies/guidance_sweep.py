@@ -76,14 +76,18 @@ def main() -> None:
         if steps > 1 and space != "clean":
             continue  # ascent steps exist in the clean space only
         guidance = GuidanceConfig(
-            scale=scale, window=window, max_gradient=clip or None, space=space, ascent_steps=steps
+            scale=scale,
+            window=window,
+            max_gradient=clip or None,
+            space=space,
+            ascent_steps=steps,
+            clearance_scale=clearance,
         )
         method = "guided_clearance" if clearance else "guided"
         config = PlanningConfig(
             methods=(method,),
             repeats=args.repeats,
             guidance=guidance,
-            clearance_scale=clearance,
             seed=args.seed,
             torch_threads=args.threads,
         )

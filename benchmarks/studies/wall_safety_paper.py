@@ -45,7 +45,7 @@ def main() -> None:
     drawn = torch.randn(shape, generator=torch.Generator().manual_seed(args.seed))
     noise, step_noise = drawn[:, 0], drawn[:, 1:].transpose(0, 1)
     walls = WallSafetyConfig().guidance()
-    value = PlanningConfig().guidance
+    value = PlanningConfig().guide_config("guided")  # the value term alone
     guides = {
         "baseline": None,
         "baseline + wall cost": walls,

@@ -74,8 +74,8 @@ class ModelPlannerConfig:
     """The timing of the paths (kind "accel": within the car's limits)."""
     sampling_steps: int | None = 64
     """DDPM steps of each path, evenly spaced over the model's (respaced), or all of the
-    model's when it has no more; None: all of them. 64 gave the same verdicts as 256 on the
-    validation problems tried, 2-4 times faster."""
+    model's when it has no more; None: all of them (why 64: docs/decisions.md, "Per-robot
+    problems: the criterion, the timing, the planners")."""
     rounds: int = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
     criterion: SuccessCriterion = field(default_factory=SuccessCriterion)

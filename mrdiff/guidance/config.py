@@ -39,7 +39,7 @@ class GuidanceConfig:
     each, every one taken where the last one ended, so the wall term sees the plan the value
     term pushed (one step overshoots into walls it cannot see; docs/decisions.md)."""
     clearance_scale: float = 0.0
-    """Weight of the wall-clearance term (0: value guidance only)."""
+    """Weight of the wall-clearance term (0: none)."""
     clearance_margin: float = 0.5
     """States closer than this to a wall (m) are pushed away."""
     clearance_cap: float | None = 2.0

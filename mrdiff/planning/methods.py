@@ -105,24 +105,20 @@ class PlanningConfig:
     MAPPO-guided counterpart, and collision_cost (which shares its samples); the others plan
     `repeats` joint plans (the MAPPO-guided samplers are the costly ones at 16 robots,
     docs/decisions.md, "Collision-free joint plans")."""
-    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
-    """Settings of the guides; its clearance_scale and separation_scale must stay 0 (the
-    terms' weights are `clearance_scale` and `separation_scale` below, applied to the
-    methods that use them)."""
-    clearance_scale: float = 0.001
-    """Weight of the clearance term in the methods that have one; in the clean space large
-    weights make plans zig-zag (docs/decisions.md, "The guided drop")."""
-    separation_scale: float = 0.001
-    """Weight of the separation cost in the methods that have one (chosen on `convoy16`;
-    more pushes robots into walls, docs/decisions.md, "Collision-free joint plans")."""
+    guidance: GuidanceConfig = field(
+        default_factory=lambda: GuidanceConfig(
+            clearance_scale=0.001, separation_scale=0.001, place_scale=0.003
+        )
+    )
+    """The guides' settings and the weight of each term: `scale` the value's,
+    `clearance_scale` the wall's, `separation_scale` the separation cost's, `place_scale` the
+    others' starts and goals'; a method's guide has the terms it names (`METHOD_SPECS`) at
+    these weights, the others at 0 (weights chosen on the validation scenarios,
+    docs/decisions.md, "The guided drop" and "Collision-free joint plans")."""
     separation_clearance_scale: float = 0.003
-    """Weight of the wall term in the methods with the separation cost: pushed apart, robots
-    reach walls the value guide leaves alone, so it is above clearance_scale (chosen on
-    `convoy16`, docs/decisions.md, "Collision-free joint plans")."""
-    place_scale: float = 0.003
-    """Weight of the term that keeps robots off the others' starts and goals, in the methods
-    that have one (chosen on `block16` and `convoy16`, docs/decisions.md, "Collision-free
-    joint plans")."""
+    """Weight of the wall term in the methods with the separation cost, in place of
+    guidance.clearance_scale: pushed apart, robots reach walls the value guide leaves alone
+    (docs/decisions.md, "Collision-free joint plans")."""
     attempts: int = 3
     """Samples a joint plan of `retried_methods` may take: a plan that fails the strict
     criterion (`mrdiff.evaluation.success.joint_success`: pairs, walls by body, the car's
@@ -171,44 +167,33 @@ class PlanningConfig:
                 f"success_repeats must be >= repeats ({self.repeats}): the paired repeats are "
                 f"the first of the success repeats; got {self.success_repeats}"
             )
-        for name in (
-            "clearance_scale",
-            "separation_scale",
-            "separation_clearance_scale",
-            "place_scale",
-        ):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-            if hasattr(self.guidance, name) and getattr(self.guidance, name) != 0:
-                raise ValueError(
-                    f"guidance.{name} = {getattr(self.guidance, name)} would be ignored: set "
-                    f"PlanningConfig.{name}, the weight of that term in the methods that use it"
-                )
-        needs = [m for m in self.methods if METHOD_SPECS[m].separation]
-        if needs and self.separation_scale == 0:
+        if self.separation_clearance_scale < 0:
             raise ValueError(
-                f"methods {needs} use the separation cost, but separation_scale is 0: set it "
-                "positive or leave those methods out"
+                f"separation_clearance_scale must be >= 0, got {self.separation_clearance_scale}"
             )
+        weights = {"separation": "separation_scale", "clearance": "clearance_scale"}
+        for term, name in {**weights, "places": "place_scale"}.items():
+            needs = [m for m in self.methods if getattr(METHOD_SPECS[m], term)]
+            if needs and getattr(self.guidance, name) == 0:
+                raise ValueError(
+                    f"methods {needs} use the {term} term, but guidance.{name} is 0: set it "
+                    "positive or leave those methods out"
+                )
 
     def plans_of(self, method: str) -> int:
         """How many joint plans the method plans."""
         return self.success_repeats if method in self.success_methods else self.repeats
 
     def guide_config(self, method: str) -> GuidanceConfig | None:
-        """The method's guide, None when it has none."""
-        spec = METHOD_SPECS[method]
+        """The method's guide, None when it has none: the terms it names at their weights,
+        the others at 0."""
+        spec, guidance = METHOD_SPECS[method], self.guidance
+        wall = self.separation_clearance_scale if spec.separation else guidance.clearance_scale
         config = dataclasses.replace(
-            self.guidance,
-            scale=self.guidance.scale if spec.value else 0.0,
-            clearance_scale=(
-                0.0
-                if not spec.clearance
-                else self.separation_clearance_scale
-                if spec.separation
-                else self.clearance_scale
-            ),
-            separation_scale=self.separation_scale if spec.separation else 0.0,
-            place_scale=self.place_scale if spec.places else 0.0,
+            guidance,
+            scale=guidance.scale if spec.value else 0.0,
+            clearance_scale=wall if spec.clearance else 0.0,
+            separation_scale=guidance.separation_scale if spec.separation else 0.0,
+            place_scale=guidance.place_scale if spec.places else 0.0,
         )
         return None if config.idle else config

@@ -75,14 +75,14 @@ class GuidedPlansConfig(EdgeConfig):
     )
     guidance_space: str = library_field(PlanningConfig, "guidance.space")
     ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
-    clearance_scale: float = library_field(PlanningConfig, "clearance_scale", ge=0)
+    clearance_scale: float = library_field(PlanningConfig, "guidance.clearance_scale", ge=0)
     clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
-    separation_scale: float = library_field(PlanningConfig, "separation_scale", ge=0)
+    separation_scale: float = library_field(PlanningConfig, "guidance.separation_scale", ge=0)
     separation_margin: float = library_field(PlanningConfig, "guidance.separation_margin", gt=0)
     separation_clearance_scale: float = library_field(
         PlanningConfig, "separation_clearance_scale", ge=0
     )
-    place_scale: float = library_field(PlanningConfig, "place_scale", ge=0)
+    place_scale: float = library_field(PlanningConfig, "guidance.place_scale", ge=0)
     place_margin: float = library_field(PlanningConfig, "guidance.place_margin", gt=0)
     retiming_separation: float = library_field(PlanningConfig, "retiming.separation", gt=0)
     retiming_margin: float = library_field(PlanningConfig, "retiming.margin", ge=0)
@@ -124,14 +124,14 @@ class GuidedPlansConfig(EdgeConfig):
                 max_gradient=self.max_gradient or None,
                 space=self.guidance_space,
                 ascent_steps=self.ascent_steps,
+                clearance_scale=self.clearance_scale,
                 clearance_margin=self.clearance_margin,
+                separation_scale=self.separation_scale,
                 separation_margin=self.separation_margin,
+                place_scale=self.place_scale,
                 place_margin=self.place_margin,
             ),
-            clearance_scale=self.clearance_scale,
-            separation_scale=self.separation_scale,
             separation_clearance_scale=self.separation_clearance_scale,
-            place_scale=self.place_scale,
             retiming=RetimingConfig(
                 separation=self.retiming_separation,
                 margin=self.retiming_margin,

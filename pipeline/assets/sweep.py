@@ -123,7 +123,6 @@ def lambda_sweep(
                 space=config.guidance_space,
                 ascent_steps=config.ascent_steps,
             ),
-            clearance_scale=0.0,
             seed=config.seed,
             torch_threads=config.torch_threads,
         )
