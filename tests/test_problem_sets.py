@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from mrdiff.coordination.compare import car_plan_table
+from mrdiff.coordination.compare import car_plan_table, plan_side_by_side
 from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
 from mrdiff.coordination.grid_planner import (
     GridPlanError,
@@ -25,6 +25,7 @@ from mrdiff.coordination.per_robot import (
     blockers,
     plan_with_model,
     sample_paths,
+    stretched,
 )
 from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
@@ -36,6 +37,7 @@ from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import Maze, load_maze
 from mrdiff.scenarios.problem_sets import ProblemError, ProblemSetConfig, problem_set, split_sets
+from mrdiff.scenarios.scenario import Scenario
 
 OPEN = Maze.from_yaml_text("name: open\narena: [-6, -6, 6, 6]\nwalls: []\n")
 
@@ -196,6 +198,28 @@ def test_the_model_planner_returns_a_judged_plan_from_each_start_to_its_goal():
     safe = plan_validity(shifted, starts, goals, OPEN)["wall_safe"]
     assert safe.any() and not np.allclose(laned, plain)
     np.testing.assert_array_equal(laned, np.where(safe[:, None, None], shifted, plain))
+
+
+def test_a_longer_plan_horizon_stretches_each_path_evenly_and_both_planners_take_it():
+    path = np.array([[[0.0, 0.0], [1.0, 0.0], [2.0, 2.0]]])
+    np.testing.assert_allclose(stretched(path, 5)[0], [[0, 0], [0.5, 0], [1, 0], [1.5, 1], [2, 2]])
+    assert stretched(path, 3) is not None and np.array_equal(stretched(path, 3), path)
+    with pytest.raises(ValueError, match="timing_horizon must be None or >= 2, got 1"):
+        ModelPlannerConfig(timing_horizon=1)
+    torch.manual_seed(0)
+    config = DiffusionConfig(knots=0, n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
+    low, high = torch.tensor([-6.0, -6.0, -3.0, -3.0]), torch.tensor([6.0, 6.0, 3.0, 3.0])
+    model = TrajectoryDiffusion(config, 32, low, high)
+    problem = Scenario("pair", robots=(((-4.0, -2.0), (4.0, -2.0)), ((-4.0, 2.0), (4.0, 2.0))))
+    grid = GridPlannerConfig()
+    plans = plan_side_by_side(
+        model, [problem], OPEN, ModelPlannerConfig(rounds=1), grid, horizon=48
+    )
+    assert plans.groupby("planner").t.max().to_dict() == {"grid": 47, "model": 47}
+    ends = plans[plans.t == 47].sort_values(["planner", "agent"])
+    np.testing.assert_allclose(
+        ends[["x", "y"]].to_numpy(), np.tile(problem.goals(), (2, 1)), atol=1e-4
+    )
 
 
 def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell():

@@ -12,6 +12,9 @@ ratio of the planners' median seconds over the problems both planned.
     MRDIFF_HOME=.mrdiff python -m benchmarks.studies.per_robot_problems --split validation \
         --count 4 --sets random8 swap8
     python -m benchmarks.studies.per_robot_problems --split validation --planners grid
+
+`--grid-horizon N` gives the grid planner plans of N states instead of the model's horizon:
+how much time a set's problems need, beside the horizon both planners are held to.
 """
 
 from __future__ import annotations
@@ -73,6 +76,17 @@ def main() -> None:
         help="the model planner's keep-right shift of each path (m; 0: off)",
     )
     parser.add_argument(
+        "--timing-horizon",
+        type=int,
+        help="states of the model planner's joint plans (default: the model's horizon)",
+    )
+    parser.add_argument(
+        "--grid-horizon",
+        type=int,
+        help="states of the grid planner's plans (default: the model's horizon, as the "
+        "model planner's)",
+    )
+    parser.add_argument(
         "--planners", nargs="+", default=["model", "grid"], choices=["model", "grid"]
     )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
@@ -84,6 +98,7 @@ def main() -> None:
     torch.set_num_threads(2)
     model = from_checkpoint(stored("diffusion_checkpoint")) if "model" in args.planners else None
     horizon = model.horizon if model else HORIZON  # the paper profile's without a model
+    grid_horizon = args.grid_horizon or horizon
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
@@ -91,9 +106,14 @@ def main() -> None:
         criterion=criterion,
         sampling_steps=args.sampling_steps or None,
         lane_offset=args.lane_offset,
+        timing_horizon=args.timing_horizon,
     )
     grid_config = GridPlannerConfig(criterion=criterion)
-    print(f"{cpu_name()}; split {args.split} (seed {split['seed']})", flush=True)
+    print(
+        f"{cpu_name()}; split {args.split} (seed {split['seed']}); plans of "
+        f"{args.timing_horizon or horizon} states (model planner), {grid_horizon} (grid)",
+        flush=True,
+    )
     rows = []
     for config in split_sets(split):
         if args.sets and config.name not in args.sets:
@@ -107,7 +127,8 @@ def main() -> None:
                 plan = plan_with_model(model, starts, goals, maze, model_config, seed=index)
                 results["model"].append(plan)
             if "grid" in results:
-                results["grid"].append(plan_on_grid(starts, goals, maze, horizon, grid_config))
+                plan = plan_on_grid(starts, goals, maze, grid_horizon, grid_config)
+                results["grid"].append(plan)
         ratio = None
         if len(results) == 2:
             median = {k: np.median([r.seconds for r in v]) for k, v in results.items()}

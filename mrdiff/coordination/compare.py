@@ -3,6 +3,8 @@ the plans as a table, each joint plan's verdict by the strict criterion, and the
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 
@@ -26,11 +28,15 @@ def plan_side_by_side(
     grid_config: GridPlannerConfig,
     *,
     seed: int = 0,
+    horizon: int | None = None,
 ) -> pd.DataFrame:
     """The plans of problems (scenarios of per-robot problems: their name, starts() and
     goals()), one row per (problem, planner, agent, t) with x, y, the goal, and the
     joint plan's seconds and rounds; a planner that found no plan has one row per agent at
-    t = 0 with x, y NaN. Problem k of the model planner draws its noise from (seed, k)."""
+    t = 0 with x, y NaN. Problem k of the model planner draws its noise from (seed, k).
+    Both planners' plans have `horizon` states (None: the model's)."""
+    horizon = horizon or model.horizon
+    model_config = dataclasses.replace(model_config, timing_horizon=horizon)
     rows = []
     for index, problem in enumerate(problems):
         starts, goals = problem.starts(), problem.goals()
@@ -38,24 +44,24 @@ def plan_side_by_side(
             "model": plan_with_model(
                 model, starts, goals, maze, model_config, seed=_seed(seed, index)
             ),
-            "grid": plan_on_grid(starts, goals, maze, model.horizon, grid_config),
+            "grid": plan_on_grid(starts, goals, maze, horizon, grid_config),
         }
         for planner, result in results.items():
             positions = result.positions
             if positions is None:
                 positions = np.full((problem.n_robots, 1, 2), np.nan)
-            n, horizon, _ = positions.shape
+            n, steps, _ = positions.shape
             rows.append(
                 pd.DataFrame(
                     {
                         "problem": problem.name,
                         "planner": planner,
-                        "agent": np.repeat(np.arange(n), horizon).astype(np.int16),
-                        "t": np.tile(np.arange(horizon), n).astype(np.int16),
+                        "agent": np.repeat(np.arange(n), steps).astype(np.int16),
+                        "t": np.tile(np.arange(steps), n).astype(np.int16),
                         "x": positions[..., 0].ravel(),
                         "y": positions[..., 1].ravel(),
-                        "goal_x": np.repeat(goals[:, 0], horizon),
-                        "goal_y": np.repeat(goals[:, 1], horizon),
+                        "goal_x": np.repeat(goals[:, 0], steps),
+                        "goal_y": np.repeat(goals[:, 1], steps),
                         "seconds": result.seconds,
                         "rounds": result.rounds,
                     }

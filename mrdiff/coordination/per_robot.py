@@ -33,7 +33,14 @@ from mrdiff.guidance.place import OthersPlacesTerm
 from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import Maze
 
-__all__ = ["JointPlan", "ModelPlannerConfig", "plan_with_model", "robots_at_fault", "sample_paths"]
+__all__ = [
+    "JointPlan",
+    "ModelPlannerConfig",
+    "plan_with_model",
+    "robots_at_fault",
+    "sample_paths",
+    "stretched",
+]
 
 
 @dataclass(frozen=True)
@@ -78,12 +85,18 @@ class ModelPlannerConfig:
     problems: the criterion, the timing, the planners")."""
     rounds: int = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
+    timing_horizon: int | None = None
+    """States of the joint plan: each sampled path is stretched evenly to this many before it
+    is timed, so a timing may take longer than the model's horizon (waits included); None:
+    the model's horizon."""
     criterion: SuccessCriterion = field(default_factory=SuccessCriterion)
     """What a joint plan must keep; its time limit stops the rounds."""
 
     def __post_init__(self) -> None:
         if self.rounds < 1:
             raise ValueError(f"rounds must be >= 1, got {self.rounds}")
+        if self.timing_horizon is not None and self.timing_horizon < 2:
+            raise ValueError(f"timing_horizon must be None or >= 2, got {self.timing_horizon}")
         if self.sampling_steps is not None and self.sampling_steps < 1:
             raise ValueError(f"sampling_steps must be None or >= 1, got {self.sampling_steps}")
         for name in ("place_scale", "conflict_scale", "lane_offset", "lane_clearance"):
@@ -197,6 +210,23 @@ def _in_lanes(paths, safe, starts, goals, maze, config):
     return np.where(kept[:, None, None], shifted, paths), safe | kept
 
 
+def stretched(paths: np.ndarray, horizon: int) -> np.ndarray:
+    """Paths [N, H, 2] resampled evenly in time to [N, horizon, 2] (the same when H is
+    horizon): state k lies at k (H - 1) / (horizon - 1) of the original steps."""
+    paths = np.asarray(paths, dtype=float)
+    if paths.shape[1] == horizon:
+        return paths
+    old = np.arange(paths.shape[1])
+    new = np.linspace(0, paths.shape[1] - 1, horizon)
+    out = np.empty((len(paths), horizon, 2))
+    for i, path in enumerate(paths):
+        out[i, :, 0], out[i, :, 1] = (
+            np.interp(new, old, path[:, 0]),
+            np.interp(new, old, path[:, 1]),
+        )
+    return out
+
+
 def plan_with_model(
     model: TrajectoryDiffusion,
     starts: np.ndarray,
@@ -210,7 +240,8 @@ def plan_with_model(
     begin = time.perf_counter()
     starts, goals = np.asarray(starts, float), np.asarray(goals, float)
     limit = config.criterion.time_limit
-    paths = sample_paths(model, starts, goals, maze, config, seed=seed)
+    horizon = config.timing_horizon or model.horizon
+    paths = stretched(sample_paths(model, starts, goals, maze, config, seed=seed), horizon)
     timed, unresolved = retime_robots(paths, config.retiming)
     rounds = 1
     while rounds < config.rounds and time.perf_counter() - begin < limit:
@@ -224,9 +255,11 @@ def plan_with_model(
             fault = sorted(set(fault) | set(blockers(paths[robot], timed, others, config.retiming)))
         keep = [r for r in range(len(timed)) if r not in fault]
         round_seed = int(np.random.SeedSequence([seed, rounds]).generate_state(1)[0])
-        paths[fault] = sample_paths(
-            model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=timed[keep]
+        kept = stretched(timed[keep], model.horizon)  # the conflict term's time is the model's
+        fresh = sample_paths(
+            model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=kept
         )
+        paths[fault] = stretched(fresh, horizon)
         again, left = retime_robots(paths[fault], config.retiming, fixed=timed[keep])
         timed[fault] = again
         unresolved = [fault[i] for i in left]

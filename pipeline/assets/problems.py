@@ -56,6 +56,12 @@ class ProblemPlansConfig(EdgeConfig):
     rounds: int = library_field(ModelPlannerConfig, "rounds", ge=1)
     sampling_steps: int | None = library_field(ModelPlannerConfig, "sampling_steps", ge=1)
     lane_offset: float = library_field(ModelPlannerConfig, "lane_offset", ge=0)
+    horizon: int = Field(
+        0,
+        ge=0,
+        description="States of both planners' joint plans (0: the diffusion model's horizon); "
+        "a longer one leaves the robots time to wait for each other.",
+    )
     grid_solver: str = library_field(GridPlannerConfig, "solver")
     seed: int = Field(0, description="Seed of the model planner's noise.")
 
@@ -92,7 +98,13 @@ def problem_plans(
     def compute(log):
         model = from_checkpoint(load_upstream(context, "diffusion_checkpoint"))
         plans = plan_side_by_side(
-            model, problems, maze, model_config, grid_config, seed=config.seed
+            model,
+            problems,
+            maze,
+            model_config,
+            grid_config,
+            seed=config.seed,
+            horizon=config.horizon or None,
         )
         summary = problem_summary(judge_plans(plans, maze, criterion))
         flat = {f"{r.planner}.success": float(r.success) for r in summary.itertuples()}
