@@ -184,6 +184,14 @@ def test_guidance_config_errors_name_the_field():
         PlanningConfig(methods=("guided", "guided_clearance"), guidance=GuidanceConfig())
     with pytest.raises(ValueError, match=r"use the places term, but guidance.place_scale is 0"):
         PlanningConfig(methods=("guided_profiled",), guidance=GuidanceConfig(clearance_scale=0.1))
+    # The methods with the separation cost take their wall weight from
+    # separation_clearance_scale, so they need it, not guidance.clearance_scale.
+    separated = PlanningConfig(methods=("collision_cost",), guidance=GuidanceConfig(
+        separation_scale=0.1, place_scale=0.1
+    ))  # fmt: skip
+    assert separated.guide_config("collision_cost").clearance_scale == 0.003
+    with pytest.raises(ValueError, match=r"\['prioritized'\] use the clearance term, but sepa"):
+        PlanningConfig(methods=("prioritized",), separation_clearance_scale=0.0)
     with pytest.raises(ValueError, match="separation_clearance_scale must be >= 0, got -1"):
         PlanningConfig(separation_clearance_scale=-1)
     with pytest.raises(ValueError, match="place_scale must be >= 0, got -1"):
@@ -324,3 +332,5 @@ def test_every_scenario_is_checked_before_the_first_plan():
     baseline = PlanningConfig(methods=("baseline",), repeats=1, success_repeats=1)
     plans = plan_scenarios(model, Critic(4, hidden=8), scenarios, baseline)
     assert plans.groupby("scenario").agent.nunique().to_dict() == {"paper": 4, "team8": 8}
+    with pytest.raises(ScenarioError, match=r"names must be distinct .*\['paper', 'paper'\]"):
+        plan_scenarios(model, None, [scenarios[0], scenarios[0]], baseline)

@@ -171,14 +171,29 @@ class PlanningConfig:
             raise ValueError(
                 f"separation_clearance_scale must be >= 0, got {self.separation_clearance_scale}"
             )
-        weights = {"separation": "separation_scale", "clearance": "clearance_scale"}
-        for term, name in {**weights, "places": "place_scale"}.items():
-            needs = [m for m in self.methods if getattr(METHOD_SPECS[m], term)]
-            if needs and getattr(self.guidance, name) == 0:
-                raise ValueError(
-                    f"methods {needs} use the {term} term, but guidance.{name} is 0: set it "
-                    "positive or leave those methods out"
-                )
+        # A method that names a term needs that term's weight (the value's may be 0: the
+        # lambda sweep's baseline is guided at lambda = 0).
+        unweighted: dict[str, list[str]] = {}
+        for method in self.methods:
+            spec = METHOD_SPECS[method]
+            wall = "separation_clearance_scale" if spec.separation else "guidance.clearance_scale"
+            fields = {
+                "separation": "guidance.separation_scale",
+                "clearance": wall,
+                "places": "guidance.place_scale",
+            }
+            for term, name in fields.items():
+                if getattr(spec, term) and self._weight(name) == 0:
+                    unweighted.setdefault(f"the {term} term, but {name}", []).append(method)
+        for what, methods in unweighted.items():
+            raise ValueError(
+                f"methods {methods} use {what} is 0: set it positive or leave those methods out"
+            )
+
+    def _weight(self, name: str) -> float:
+        """The weight a dotted field name ("guidance.place_scale") holds."""
+        owner, _, field_name = name.rpartition(".")
+        return getattr(self.guidance if owner else self, field_name)
 
     def plans_of(self, method: str) -> int:
         """How many joint plans the method plans."""

@@ -61,6 +61,9 @@ def plan_scenarios(
     Every scenario is checked before the first plan is made: its starts and goals
     (`Scenario.validate`) and the methods and critic against its team (`check_methods_fit`),
     a ScenarioError naming the scenario otherwise; so is the config's step count."""
+    names = [s.name for s in scenarios]
+    if len(set(names)) < len(names):
+        raise ScenarioError(f"scenario names must be distinct (they key the plans), got {names}")
     mazes = {s.name: (mazes or {}).get(s.name) or load_maze(s.maze) for s in scenarios}
     for scenario in scenarios:
         scenario.validate(mazes[scenario.name])
