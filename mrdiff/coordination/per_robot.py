@@ -22,7 +22,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from mrdiff.coordination.lanes import keep_right
-from mrdiff.coordination.retiming import RetimingConfig, retime_robots
+from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
 from mrdiff.evaluation.validity import plan_validity
@@ -216,15 +216,10 @@ def stretched(paths: np.ndarray, horizon: int) -> np.ndarray:
     paths = np.asarray(paths, dtype=float)
     if paths.shape[1] == horizon:
         return paths
-    old = np.arange(paths.shape[1])
-    new = np.linspace(0, paths.shape[1] - 1, horizon)
-    out = np.empty((len(paths), horizon, 2))
-    for i, path in enumerate(paths):
-        out[i, :, 0], out[i, :, 1] = (
-            np.interp(new, old, path[:, 0]),
-            np.interp(new, old, path[:, 1]),
-        )
-    return out
+    steps = np.arange(paths.shape[1], dtype=float)  # the state index as the path's parameter
+    times = np.linspace(0, paths.shape[1] - 1, horizon)
+    out = np.array([points_along(path, steps, times) for path in paths])
+    return out.reshape(len(paths), horizon, 2)  # also for no paths
 
 
 def plan_with_model(

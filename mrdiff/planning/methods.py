@@ -55,11 +55,13 @@ class MethodSpec:
     value: bool = False
     """The MAPPO value term (weight guidance.scale)."""
     clearance: bool = False
-    """The wall-clearance term (weight clearance_scale)."""
+    """The wall-clearance term (weight guidance.clearance_scale; separation_clearance_scale
+    in a method with the separation term)."""
     separation: bool = False
-    """The analytic separation term (weight separation_scale)."""
+    """The analytic separation term (weight guidance.separation_scale)."""
     places: bool = False
-    """The term that keeps each robot off the others' starts and goals (weight place_scale)."""
+    """The term that keeps each robot off the others' starts and goals (weight
+    guidance.place_scale)."""
     retiming: RetimingKind | None = None
     """Re-time the sampled plans along their paths (`mrdiff.coordination.retiming`)."""
 
@@ -173,27 +175,33 @@ class PlanningConfig:
             )
         # A method that names a term needs that term's weight (the value's may be 0: the
         # lambda sweep's baseline is guided at lambda = 0).
-        unweighted: dict[str, list[str]] = {}
+        unweighted: dict[tuple[str, str], list[str]] = {}
         for method in self.methods:
             spec = METHOD_SPECS[method]
-            wall = "separation_clearance_scale" if spec.separation else "guidance.clearance_scale"
-            fields = {
-                "separation": "guidance.separation_scale",
-                "clearance": wall,
-                "places": "guidance.place_scale",
-            }
-            for term, name in fields.items():
-                if getattr(spec, term) and self._weight(name) == 0:
-                    unweighted.setdefault(f"the {term} term, but {name}", []).append(method)
-        for what, methods in unweighted.items():
+            for term, (name, weight) in self._term_weights(method).items():
+                if term != "value" and getattr(spec, term) and weight == 0:
+                    unweighted.setdefault((term, name), []).append(method)
+        if unweighted:
+            (term, name), methods = next(iter(unweighted.items()))
             raise ValueError(
-                f"methods {methods} use {what} is 0: set it positive or leave those methods out"
+                f"methods {methods} use the {term} term, but {name} is 0: set it positive or "
+                "leave those methods out"
             )
 
-    def _weight(self, name: str) -> float:
-        """The weight a dotted field name ("guidance.place_scale") holds."""
-        owner, _, field_name = name.rpartition(".")
-        return getattr(self.guidance if owner else self, field_name)
+    def _term_weights(self, method: str) -> dict[str, tuple[str, float]]:
+        """Each guide term of METHOD_SPECS: the field that holds its weight in the method's
+        guide, and that weight (the wall's is separation_clearance_scale in a method with the
+        separation term)."""
+        guidance = self.guidance
+        wall = ("guidance.clearance_scale", guidance.clearance_scale)
+        if METHOD_SPECS[method].separation:
+            wall = ("separation_clearance_scale", self.separation_clearance_scale)
+        return {
+            "value": ("guidance.scale", guidance.scale),
+            "clearance": wall,
+            "separation": ("guidance.separation_scale", guidance.separation_scale),
+            "places": ("guidance.place_scale", guidance.place_scale),
+        }
 
     def plans_of(self, method: str) -> int:
         """How many joint plans the method plans."""
@@ -202,13 +210,16 @@ class PlanningConfig:
     def guide_config(self, method: str) -> GuidanceConfig | None:
         """The method's guide, None when it has none: the terms it names at their weights,
         the others at 0."""
-        spec, guidance = METHOD_SPECS[method], self.guidance
-        wall = self.separation_clearance_scale if spec.separation else guidance.clearance_scale
+        spec = METHOD_SPECS[method]
+        weights = {
+            term: weight if getattr(spec, term) else 0.0
+            for term, (_, weight) in self._term_weights(method).items()
+        }
         config = dataclasses.replace(
-            guidance,
-            scale=guidance.scale if spec.value else 0.0,
-            clearance_scale=wall if spec.clearance else 0.0,
-            separation_scale=guidance.separation_scale if spec.separation else 0.0,
-            place_scale=guidance.place_scale if spec.places else 0.0,
+            self.guidance,
+            scale=weights["value"],
+            clearance_scale=weights["clearance"],
+            separation_scale=weights["separation"],
+            place_scale=weights["places"],
         )
         return None if config.idle else config

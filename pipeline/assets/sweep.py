@@ -134,7 +134,7 @@ def lambda_sweep(
         try:
             plans = plan_scenarios(model, critic, scenarios, planning, mazes)
         except ScenarioError as exc:  # raised by the checks, before the first plan
-            raise ConfigFieldError(f"lambda_sweep.config.scenarios: {exc}") from None
+            raise ConfigFieldError(f"{config.OP}.config.scenarios: {exc}") from None
         metrics = evaluate_plans(plans).assign(guidance_scale=scale)
         means = metrics.groupby("scenario")[["r_agent", "r_obs", "plan_seconds"]].mean()
         flat = {f"{s}.{k}_mean": float(v) for s, row in means.iterrows() for k, v in row.items()}
