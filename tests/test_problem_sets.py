@@ -282,3 +282,31 @@ def test_joint_runs_drive_every_plan_and_judge_the_whole_run():
     runs = joint_runs(cars, settle_seconds=3.0).set_index("scenario")
     assert runs.loc["lanes", "clean"] and runs.loc["lanes", "unsettled_cars"] == 0
     assert not runs.loc["meet", "clean"] and runs.loc["meet", "car_contact_share"] > 0
+
+
+def test_robots_sampled_as_one_team_keep_apart_at_the_same_time():
+    torch.manual_seed(0)
+    config = DiffusionConfig(knots=0, n_steps=8, dim=8, dim_mults=(1, 2), torch_threads=1)
+    low, high = torch.tensor([-6.0, -6.0, -3.0, -3.0]), torch.tensor([6.0, 6.0, 3.0, 3.0])
+    model = TrajectoryDiffusion(config, 32, low, high)
+    # Two robots whose straight paths cross at the centre half-way through.
+    starts, goals = np.array([[-4.0, -2.0], [-4.0, 2.0]]), np.array([[4.0, 2.0], [4.0, -2.0]])
+    once = ModelPlannerConfig(wall_safety=WallSafetyConfig(attempts=1), separation_scale=0.0)
+    alone = sample_paths(model, starts, goals, OPEN, once, seed=1)
+    team = dataclasses.replace(once, separation_scale=1.0, separation_margin=2.0)
+    together = sample_paths(model, starts, goals, OPEN, team, seed=1)
+
+    def shortfall(paths):  # the separation hinge's squared shortfall, summed over time
+        gap = np.linalg.norm(paths[0] - paths[1], axis=-1)
+        return float((np.clip(2.0 - gap, 0.0, None) ** 2).sum())
+
+    assert shortfall(together) < 0.1 * shortfall(alone)
+    # Each robot drawn by itself (one pending robot) has no partner: the term is not added.
+    one = sample_paths(model, starts, goals, OPEN, team, seed=1, robots=[0])
+    np.testing.assert_array_equal(
+        one, sample_paths(model, starts, goals, OPEN, once, seed=1, robots=[0])
+    )
+    with pytest.raises(ValueError, match="separation_scale must be >= 0, got -1"):
+        ModelPlannerConfig(separation_scale=-1.0)
+    with pytest.raises(ValueError, match="separation_margin must be > 0, got 0"):
+        ModelPlannerConfig(separation_margin=0.0)

@@ -70,6 +70,19 @@ def main() -> None:
         help="the model planner's DDPM steps (0: all of the model's)",
     )
     parser.add_argument(
+        "--separation-scale",
+        type=float,
+        default=ModelPlannerConfig.separation_scale,
+        help="the model planner's separation weight between the robots of a draw, sampled as "
+        "one team (0: each path alone)",
+    )
+    parser.add_argument(
+        "--separation-margin",
+        type=float,
+        default=ModelPlannerConfig.separation_margin,
+        help="the distance (m) the separation term pushes below",
+    )
+    parser.add_argument(
         "--lane-offset",
         type=float,
         default=ModelPlannerConfig.lane_offset,
@@ -105,6 +118,8 @@ def main() -> None:
     model_config = ModelPlannerConfig(
         criterion=criterion,
         sampling_steps=args.sampling_steps or None,
+        separation_scale=args.separation_scale,
+        separation_margin=args.separation_margin,
         lane_offset=args.lane_offset,
         timing_horizon=args.timing_horizon,
     )

@@ -2,8 +2,10 @@
 
 Each robot's path is sampled with the wall-safe sampler's wall cost (`mrdiff.guidance.wall_safety`)
 and a place term (off the other robots' starts and goals, where they stand still, so that the
-paths can be timed in any order); a path that is not wall-safe is drawn again, up to the
-sampler's attempts. The paths are then timed within the car's acceleration limits, longest
+paths can be timed in any order); the robots of a draw are sampled as one team with the
+separation term (`separation_scale`), so that a robot that must pass another on a shared route
+gets its own lane. A path that is not wall-safe is drawn again, up to the sampler's
+attempts. The paths are then timed within the car's acceleration limits, longest
 path first, each robot keeping apart from those timed before it (`retime_robots`, kind
 "accel"). While the joint plan fails the success criterion, the robots at fault (left without
 a timing, wall-unsafe, or over the limits) get fresh paths from fresh noise and are timed
@@ -30,6 +32,7 @@ from mrdiff.guidance.clearance import ClearanceTerm
 from mrdiff.guidance.conflict import ConflictTerm
 from mrdiff.guidance.guide import Guide
 from mrdiff.guidance.place import OthersPlacesTerm
+from mrdiff.guidance.separation import SeparationTerm
 from mrdiff.guidance.wall_safety import WallSafetyConfig
 from mrdiff.maze import Maze
 
@@ -40,6 +43,7 @@ __all__ = [
     "robots_at_fault",
     "sample_paths",
     "stretched",
+    "blockers",
 ]
 
 
@@ -70,6 +74,13 @@ class ModelPlannerConfig:
     """Distance the conflict term pushes below (m)."""
     conflict_window: int = 5
     """Timesteps before and after the same t that the conflict term also keeps clear of."""
+    separation_scale: float = 0.003
+    """Weight of the separation term between the robots of one draw, which are then sampled
+    as one team: their paths kept apart at the model's same time, so that where one robot
+    must pass another the two paths take two lanes (0: each path sampled alone;
+    docs/decisions.md says why 0.003)."""
+    separation_margin: float = 0.8
+    """Distance the separation term pushes below (m)."""
     lane_offset: float = 0.0
     """Shift of each sampled path to the right of its direction of travel, so that opposing
     streams pass on separate lanes (m; `mrdiff.coordination.lanes`; 0: off)."""
@@ -99,7 +110,13 @@ class ModelPlannerConfig:
             raise ValueError(f"timing_horizon must be None or >= 2, got {self.timing_horizon}")
         if self.sampling_steps is not None and self.sampling_steps < 1:
             raise ValueError(f"sampling_steps must be None or >= 1, got {self.sampling_steps}")
-        for name in ("place_scale", "conflict_scale", "lane_offset", "lane_clearance"):
+        for name in (
+            "place_scale",
+            "conflict_scale",
+            "separation_scale",
+            "lane_offset",
+            "lane_clearance",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.conflict_margin <= 0 or self.conflict_window < 0:
@@ -107,6 +124,8 @@ class ModelPlannerConfig:
                 f"need conflict_margin > 0 and conflict_window >= 0, got "
                 f"{self.conflict_margin}, {self.conflict_window}"
             )
+        if self.separation_margin <= 0:
+            raise ValueError(f"separation_margin must be > 0, got {self.separation_margin}")
 
 
 def blockers(
@@ -161,8 +180,8 @@ def sample_paths(
 ) -> np.ndarray:
     """Paths [len(robots), H, 2] of the given robots (default: all), each off the walls and
     off every other robot's start and goal (and, given fixed [K, H, 2], off those plans near
-    the same time), a plan that is not wall-safe drawn again up to `wall_safety.attempts`
-    samples."""
+    the same time; with `separation_scale`, off each other at the same time), a plan that is
+    not wall-safe drawn again up to `wall_safety.attempts` samples."""
     robots = np.arange(len(starts)) if robots is None else np.asarray(robots, dtype=int)
     guidance = config.wall_safety.guidance()
     steps = config.sampling_steps
@@ -182,12 +201,15 @@ def sample_paths(
             tiled = torch.as_tensor(np.broadcast_to(fixed, (len(chosen), *fixed.shape)).copy())
             conflict = ConflictTerm(tiled, config.conflict_margin, config.conflict_window)
             terms.append((config.conflict_scale, conflict))
+        together = config.separation_scale > 0 and len(chosen) > 1
+        if together:
+            terms.append((config.separation_scale, SeparationTerm(config.separation_margin)))
         draw = int(np.random.SeedSequence([seed, number]).generate_state(1)[0])
         fresh = model.sample(
             torch.as_tensor(starts[chosen], dtype=torch.float32),
             torch.as_tensor(goals[chosen], dtype=torch.float32),
             seed=draw,
-            guide=Guide(model, guidance, terms, n_robots=1),
+            guide=Guide(model, guidance, terms, n_robots=len(chosen) if together else 1),
             steps=steps,
         ).numpy()[..., :2]
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]

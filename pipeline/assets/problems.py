@@ -55,6 +55,8 @@ class ProblemPlansConfig(EdgeConfig):
     time_limit: float = library_field(SuccessCriterion, "time_limit", gt=0)
     rounds: int = library_field(ModelPlannerConfig, "rounds", ge=1)
     sampling_steps: int | None = library_field(ModelPlannerConfig, "sampling_steps", ge=1)
+    separation_scale: float = library_field(ModelPlannerConfig, "separation_scale", ge=0)
+    separation_margin: float = library_field(ModelPlannerConfig, "separation_margin", gt=0)
     lane_offset: float = library_field(ModelPlannerConfig, "lane_offset", ge=0)
     horizon: int = Field(
         0,
@@ -87,6 +89,8 @@ def problem_plans(
         lambda: ModelPlannerConfig(
             rounds=config.rounds,
             sampling_steps=config.sampling_steps,
+            separation_scale=config.separation_scale,
+            separation_margin=config.separation_margin,
             lane_offset=config.lane_offset,
             criterion=criterion,
         )
