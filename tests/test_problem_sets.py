@@ -10,7 +10,7 @@ import torch
 import yaml
 
 from mrdiff.coordination.compare import car_plan_table, plan_side_by_side
-from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
+from mrdiff.coordination.dependency_timing import drive_in_order, speed_caps, visit_dependencies
 from mrdiff.coordination.grid_planner import (
     GridPlanError,
     GridPlannerConfig,
@@ -240,6 +240,20 @@ def test_the_order_of_visits_makes_the_later_robot_wait_outside_the_shared_cell(
     # Speeds change by at most accel dt a period (the last step into the stop by 5 % more).
     speed = np.diff(s, axis=1) / 0.14
     assert (np.abs(np.diff(speed, axis=1)) / 0.14 <= 1.8 * 1.05).all()
+
+
+def test_speed_caps_are_the_top_speed_on_a_line_and_lower_in_a_turn():
+    retiming = RetimingConfig(kind="accel")
+    line = np.c_[np.linspace(0.0, 2.0, 21), np.zeros(21)]
+    caps = speed_caps(line, np.linspace(0.0, 2.0, 21), retiming)
+    # Every 0.02 m of the 2 m; top speed 2.9 m/s is int(2.9 * 0.14 / 0.02) = 20 quanta a
+    # period of 0.14 s: 20 * 0.02 / 0.14 = 2.857 m/s.
+    assert caps.shape == (2, 101) and caps[0, -1] == pytest.approx(2.0)
+    np.testing.assert_allclose(caps[1], 20 * 0.02 / 0.14)
+    turn = np.r_[line, np.c_[np.full(20, 2.0), np.linspace(0.1, 2.0, 20)]]
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(turn, axis=0), axis=-1))]
+    at_corner = speed_caps(turn, arc, retiming)
+    assert at_corner[1].min() < 2.0 and at_corner[1].min() >= 0.02 / 0.14
 
 
 def test_a_blocker_is_the_robot_whose_plan_alone_leaves_a_path_no_timing():

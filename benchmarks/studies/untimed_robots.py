@@ -35,8 +35,7 @@ import numpy as np
 import yaml
 
 from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored
-from mrdiff.coordination.accel_timing import turn_speed_cap
-from mrdiff.coordination.dependency_timing import drive_in_order
+from mrdiff.coordination.dependency_timing import drive_in_order, speed_caps
 from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, sample_paths, stretched
 from mrdiff.coordination.retiming import RetimingConfig, arc_lengths, retime_robots
 from mrdiff.evaluation.oracle import shortest_route
@@ -45,23 +44,21 @@ from mrdiff.scenarios.problem_sets import problem_set, split_sets
 from mrdiff.sim.car import ROBOT_RADIUS
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
-QUANTUM = 0.02
-"""Arc-length grid of the fastest drive (m)."""
 
 
 def fastest_states(path: np.ndarray, retiming: RetimingConfig) -> int:
     """States (the start's included) the car needs along the polyline path [K, 2] from rest
     to rest, at full acceleration, top speed and lateral limits (limit_share 1)."""
     full = dataclasses.replace(retiming, limit_share=1.0)
-    dt = full.control_period
     arc = arc_lengths(path)
-    along = np.arange(0.0, arc[-1] + QUANTUM, QUANTUM)
-    top = int(full.limits.top_speed * dt / QUANTUM)
-    cap = turn_speed_cap(path, arc, along, QUANTUM, top, full.planned_lateral * dt**2)
-    caps = np.stack([along, np.maximum(cap, 1) * QUANTUM / dt])
     limit = 20 * HORIZON
     s = drive_in_order(
-        [np.array([0.0, arc[-1]])], [caps], [[]], horizon=limit, accel=full.planned_accel, dt=dt
+        [np.array([0.0, arc[-1]])],
+        [speed_caps(path, arc, full)],
+        [[]],
+        horizon=limit,
+        accel=full.planned_accel,
+        dt=full.control_period,
     )[0]
     there = np.flatnonzero(s >= arc[-1] - 1e-9)
     return int(there[0]) + 1 if len(there) else limit

@@ -14,7 +14,26 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["visit_dependencies", "drive_in_order"]
+from mrdiff.coordination.accel_timing import turn_speed_cap
+from mrdiff.coordination.retiming import RetimingConfig
+
+__all__ = ["visit_dependencies", "drive_in_order", "speed_caps"]
+
+CAP_QUANTUM = 0.02
+"""Arc-length spacing (m) of a path's speed caps."""
+
+
+def speed_caps(path: np.ndarray, arc: np.ndarray, retiming: RetimingConfig) -> np.ndarray:
+    """The speed cap [2, M] (arc length, speed in m/s) along the polyline path [K, 2] with
+    arc lengths arc [K], for `drive_in_order`: the car's top speed, lowered where the path's
+    turn would ask more than the planned lateral acceleration, never below one quantum a
+    period (so that every robot can move)."""
+    dt = retiming.control_period
+    top = int(retiming.limits.top_speed * dt / CAP_QUANTUM)
+    lateral = retiming.planned_lateral * dt**2
+    along = np.arange(0.0, arc[-1] + CAP_QUANTUM, CAP_QUANTUM)
+    cap = turn_speed_cap(path, arc, along, CAP_QUANTUM, top, lateral) * CAP_QUANTUM / dt
+    return np.stack([along, np.maximum(cap, CAP_QUANTUM / dt)])
 
 
 def visit_dependencies(cells: list[list[tuple]]) -> list[list[tuple[int, int, int]]]:

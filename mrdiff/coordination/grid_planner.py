@@ -25,8 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymapf
 
-from mrdiff.coordination.accel_timing import turn_speed_cap
-from mrdiff.coordination.dependency_timing import drive_in_order, visit_dependencies
+from mrdiff.coordination.dependency_timing import (
+    drive_in_order,
+    speed_caps,
+    visit_dependencies,
+)
 from mrdiff.coordination.per_robot import JointPlan
 from mrdiff.coordination.retiming import (
     RetimingConfig,
@@ -325,10 +328,6 @@ def _driven_in_order(
 ) -> np.ndarray:
     """[N, H, 2]: each robot on its path at its level [N] (0: shortcut and smoothed, 1:
     smoothed, 2: the cell centres), driven in the grid plan's order of visits."""
-    dt = config.retiming.control_period
-    quantum = 0.02
-    top = int(config.retiming.limits.top_speed * dt / quantum)
-    lateral = config.retiming.planned_lateral * dt**2
     cells = [list(solution.paths[f"r{i}"]) for i in range(len(starts))]
     paths, arcs, caps = [], [], []
     for i, robot_cells in enumerate(cells):
@@ -342,9 +341,7 @@ def _driven_in_order(
         path = _densified(path, 0.1)
         arc = arc_lengths(path)
         arcs.append(waypoint_arcs(path, arc, waypoints))
-        along = np.arange(0.0, arc[-1] + quantum, quantum)
-        cap = turn_speed_cap(path, arc, along, quantum, top, lateral) * quantum / dt
-        caps.append(np.stack([along, np.maximum(cap, quantum / dt)]))
+        caps.append(speed_caps(path, arc, config.retiming))
         paths.append((path, arc))
     s = drive_in_order(
         arcs,
@@ -352,6 +349,6 @@ def _driven_in_order(
         visit_dependencies(cells),
         horizon=horizon,
         accel=config.retiming.planned_accel,
-        dt=dt,
+        dt=config.retiming.control_period,
     )
     return np.stack([points_along(path, arc, s[i]) for i, (path, arc) in enumerate(paths)])

@@ -39,11 +39,11 @@ from mrdiff.maze import Maze
 __all__ = [
     "JointPlan",
     "ModelPlannerConfig",
+    "blockers",
     "plan_with_model",
     "robots_at_fault",
     "sample_paths",
     "stretched",
-    "blockers",
 ]
 
 
