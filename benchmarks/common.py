@@ -68,8 +68,10 @@ def module_command(module: str, *args) -> list[str]:
 
 
 def profile_ops() -> dict:
-    """configs/paper.yaml's ops, as run config."""
-    return yaml.safe_load(PROFILE.read_text())["ops"]
+    """Every op's config with configs/paper.yaml (the defaults, with the profile's values)."""
+    from pipeline.profile import resolved
+
+    return resolved(yaml.safe_load(PROFILE.read_text()))
 
 
 def planning_profile(methods: Sequence[str]):

@@ -4,7 +4,8 @@
 ops:
   single_agent_policy:
     config:
-      maze: my_maze.yaml
+      env:
+        maze: my_maze.yaml
   trajectories:
     config:
       corner_share: 0.0   # corner episodes are drawn round the paper maze's corner rooms

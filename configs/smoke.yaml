@@ -2,7 +2,8 @@
 ops:
   single_agent_policy:
     config:
-      total_steps: 150000
+      ppo:
+        total_steps: 150000
       eval_pairs: 50
   single_agent_policy_held_out_success:   # asset check
     config:
@@ -25,7 +26,8 @@ ops:
       max_step_ratio: 1000000.0
   mappo_critic:
     config:
-      total_steps: 196608
+      ppo:
+        total_steps: 196608
       num_envs: 32
       eval_episodes: 16
   mappo_critic_formation_error:   # asset check: the smoke profile's short MAPPO training is
@@ -37,7 +39,8 @@ ops:
       repeats: 2
       success_repeats: 3
       sampling_steps: 32        # respaced from the model's 256: the paper's full chain is 8x longer
-      retiming_restarts: 2
+      retiming:
+        restarts: 2
   metric_table_guidance_reduces_interference:   # asset check: smoke models are rough
     config:
       min_reduction: -100.0

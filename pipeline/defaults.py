@@ -1,11 +1,13 @@
 """One home for each default: the library's config dataclass.
 
-A stage's Dagster ``Config`` field is declared with ``library_field(LibraryConfig, "path")``:
-its default is ``LibraryConfig()``'s value at that path and its description the field's
-docstring in the library, so the launchpad, ``configs/paper.yaml`` (checked by
-tests/test_defaults.py) and a library user calling ``LibraryConfig()`` see the same numbers.
-The bounds (``ge=1`` ...) stay with the Dagster field: they are what the launchpad checks
-(docs/architecture.md, "Rules of the house").
+A stage's Dagster ``Config`` is derived from its library dataclass by ``library_config``:
+one config field per dataclass field, nested where the dataclass nests, with the
+dataclass's default as the default, its attribute docstring as the description and the
+bounds of its type (``mrdiff.bounds``: ``Count``, ``Share`` ...) as the checks Dagster runs
+before a run starts. The launchpad, a profile YAML and a library user calling
+``LibraryConfig()`` see the same numbers, and a new library knob is a config field at once.
+``to_library()`` builds the dataclass back; a field left out (``exclude``) keeps the
+library's value.
 """
 
 import ast
@@ -13,9 +15,13 @@ import dataclasses
 import functools
 import inspect
 import textwrap
-from collections.abc import Callable
-from typing import Any
+import types
+import typing
+from collections.abc import Callable, Iterable
+from typing import Annotated, Any, ClassVar, Literal
 
+import dagster as dg
+import pydantic
 from pydantic import Field
 
 
@@ -59,32 +65,125 @@ def library_value(cls: type, path: str) -> tuple[Any, type, str]:
     return value, owner, name
 
 
-def library_field(
-    cls: type,
-    path: str,
-    *,
-    description: str | None = None,
-    encode: Callable[[Any], Any] | None = None,
-    **bounds: Any,
-) -> Any:
-    """A pydantic ``Field`` whose default and description come from ``cls``.
-
-    ``description`` is used where the library's docstring does not fit: the library field
-    has none, the path indexes one end of a range, or ``encode`` turns the library value
-    into another Dagster one (None -> 0.0 where 0 means off). Tuples become lists
-    (Dagster's config lists).
-    """
+def library_field(cls: type, path: str, *, description: str | None = None, **bounds: Any) -> Any:
+    """A pydantic ``Field`` whose default and description are ``cls()``'s at ``path``: one
+    library value used by a config that is not derived from ``cls`` (a check's time limit)."""
     value, owner, name = library_value(cls, path)
-    own = path.split(".")[-1].isdigit() or encode is not None
-    doc = None if own else field_docstrings(owner).get(name)
-    text = doc or description
+    text = field_docstrings(owner).get(name) or description
     if not text:
         raise ValueError(
             f"{owner.__name__}.{name} has no docstring: document it in the library "
             "or pass description="
         )
-    if encode is not None:
-        value = encode(value)
-    if isinstance(value, tuple):
-        value = list(value)
-    return Field(value, description=text, **bounds)
+    return Field(list(value) if isinstance(value, tuple) else value, description=text, **bounds)
+
+
+def _one_of(choices: tuple[str, ...]) -> Callable[[list[str]], list[str]]:
+    def check(values: list[str]) -> list[str]:
+        unknown = [v for v in values if v not in choices]
+        if unknown:
+            raise ValueError(f"unknown {unknown}; accepted: {list(choices)}")
+        return values
+
+    return check
+
+
+def config_type(hint: Any) -> Any:
+    """The Dagster-config form of a dataclass field's type: tuples become lists (a fixed
+    length is checked), ``X | None`` an optional X, and a list of ``Literal`` choices a list
+    of strings checked against them (Dagster has no list of enums). Bounds are kept."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Annotated:
+        return Annotated[(config_type(args[0]), *hint.__metadata__)]
+    if origin in (typing.Union, types.UnionType):
+        present = [a for a in args if a is not type(None)]
+        if len(present) != 1:
+            raise TypeError(f"config fields take one type or None, not {hint}")
+        return config_type(present[0]) | None
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            item = args[0]
+            if typing.get_origin(item) is Literal:
+                return Annotated[list[str], pydantic.AfterValidator(_one_of(typing.get_args(item)))]
+            return list[config_type(item)]
+        if len(set(args)) != 1:
+            raise TypeError(f"a fixed-length tuple config field needs one item type, not {hint}")
+        length = Field(min_length=len(args), max_length=len(args))
+        return Annotated[list[config_type(args[0])], length]
+    return hint
+
+
+def _lists(value: Any) -> Any:
+    return [_lists(v) for v in value] if isinstance(value, tuple) else value
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+class LibraryFields(dg.Config):
+    """A Dagster config derived from a library dataclass (``library_config``)."""
+
+    LIBRARY_DEFAULT: ClassVar[Any] = None
+    """The dataclass instance whose values are the defaults (and fill excluded fields)."""
+
+    def to_library(self) -> Any:
+        """The dataclass with this config's values; its ``__post_init__`` checks them."""
+        return _build(self, self.LIBRARY_DEFAULT)
+
+
+def _build(config: pydantic.BaseModel, default: Any) -> Any:
+    changes = {}
+    for field in dataclasses.fields(default):
+        if field.name not in type(config).model_fields:
+            continue  # excluded: the default's value
+        value = getattr(config, field.name)
+        if isinstance(value, LibraryFields):
+            value = _build(value, getattr(default, field.name))
+        changes[field.name] = _tuples(value)
+    return dataclasses.replace(default, **changes)
+
+
+def library_config(
+    library: type | Any,
+    *,
+    exclude: Iterable[str] = (),
+    base: type[LibraryFields] = LibraryFields,
+    name: str | None = None,
+) -> type[LibraryFields]:
+    """The Dagster config class of a library dataclass (or of one instance: its values are
+    the defaults). ``exclude``: dotted paths of fields that are not config knobs (a machine
+    setting, a measured constant); they keep the library's value. ``base``: the class to
+    derive from (``EdgeConfig``-like, for a stage's own config)."""
+    default = library() if isinstance(library, type) else library
+    cls = type(default)
+    excluded = set(exclude)
+    hints = typing.get_type_hints(cls, include_extras=True)
+    docs = field_docstrings(cls)
+    fields: dict[str, Any] = {}
+    for field in dataclasses.fields(cls):
+        if field.name in excluded or not field.init:
+            continue
+        description = docs.get(field.name)
+        if not description:
+            raise ValueError(f"{cls.__name__}.{field.name} has no docstring: document it")
+        value = getattr(default, field.name)
+        if dataclasses.is_dataclass(value):
+            inner = library_config(
+                value,
+                exclude=[p.split(".", 1)[1] for p in excluded if p.startswith(f"{field.name}.")],
+                name=f"{name or cls.__name__}_{field.name}",
+            )
+            fields[field.name] = (inner, Field(default_factory=inner, description=description))
+        else:
+            fields[field.name] = (
+                config_type(hints[field.name]),
+                Field(_lists(value), description=description),
+            )
+    unknown = {p.split(".")[0] for p in excluded} - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no fields {sorted(unknown)} to exclude")
+    bases = (base,) if issubclass(base, LibraryFields) else (base, LibraryFields)
+    derived = pydantic.create_model(name or f"{cls.__name__}Fields", __base__=bases, **fields)
+    derived.LIBRARY_DEFAULT = default
+    return derived

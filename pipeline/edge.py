@@ -11,12 +11,11 @@ go through the helpers below, which name the field the same way.
 import hashlib
 import json
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar, get_args
+from typing import Any, ClassVar, TypeVar
 
 import dagster as dg
 import pydantic
 
-from mrdiff.guidance import GuidanceSpace
 from mrdiff.maze import Maze, MazeError, load_maze, shipped_mazes
 from mrdiff.planning.methods import METHODS
 from mrdiff.planning.planner import check_methods_fit
@@ -57,8 +56,11 @@ class EdgeConfig(dg.Config):
             raise ConfigFieldError(f"{self.OP}.config: {exc}") from None
 
     def checked_maze(self, field: str) -> Maze:
-        """The maze that ``field`` names (shipped name or YAML path), loaded before compute."""
-        value = getattr(self, field)
+        """The maze that ``field`` (a dotted path: ``env.maze``) names, a shipped name or a
+        YAML path, loaded before compute."""
+        value: Any = self
+        for part in field.split("."):
+            value = getattr(value, part)
         try:
             return load_maze(value)
         except MazeError as exc:
@@ -85,15 +87,6 @@ def upstream_metadata(context: dg.AssetExecutionContext, asset: str, key: str) -
         return None
     entry = event.asset_materialization.metadata.get(key)
     return None if entry is None else entry.value
-
-
-def known_space(space: str) -> str:
-    """The guidance space, or a ValueError naming the accepted ones (a config validator)."""
-    if space not in get_args(GuidanceSpace):
-        raise ValueError(
-            f"unknown guidance_space {space!r}; accepted: {list(get_args(GuidanceSpace))}"
-        )
-    return space
 
 
 def known_methods(methods: list[str]) -> list[str]:

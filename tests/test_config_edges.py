@@ -1,7 +1,10 @@
 """Config validated at the edge: one line naming op, field and what is accepted, no compute."""
 
+import typing
+
 import annotated_types
 import dagster as dg
+import pydantic
 import pytest
 from mlflow import MlflowClient
 
@@ -40,47 +43,83 @@ CONFIGS = [
 @pytest.mark.parametrize(
     ("config", "field", "value", "accepted"),
     [
-        (PolicyConfig, "total_steps", 0, "greater than or equal to 1"),
-        (PolicyConfig, "learning_rate", 0.0, "greater than 0"),
+        (PolicyConfig, "ppo.total_steps", 0, "greater than or equal to 1"),
+        (PolicyConfig, "ppo.learning_rate", 0.0, "greater than 0"),
+        (PolicyConfig, "ppo.gamma", 1.5, "less than or equal to 1"),
         (PolicyCheckConfig, "min_success", 1.5, "less than or equal to 1"),
         (TrajectoriesConfig, "horizon", 1, "greater than or equal to 2"),
         (TrajectoriesConfig, "corner_share", -0.1, "greater than or equal to 0"),
+        (TrajectoriesConfig, "corners", [[0.0, 0.0]], "at least 2 items"),
         (DiffusionStageConfig, "ema_decay", 1.0, "less than 1"),
-        (DiffusionStageConfig, "dim_mults", [], "at least 1 item"),
+        (DiffusionStageConfig, "dim_mults", [1, 0], "greater than or equal to 1"),
         (DiffusionStageConfig, "schedule", "cubic", "'linear' or 'cosine'"),
+        (DiffusionStageConfig, "clip_x0", -1.0, "greater than 0"),
         (MappoCriticConfig, "num_envs", -3, "greater than or equal to 1"),
-        (GuidedPlansConfig, "guidance_scale", -1.0, "greater than or equal to 0"),
-        (GuidedPlansConfig, "guidance_window", 2.0, "less than or equal to 1"),
+        (MappoCriticConfig, "team_sizes", [4, 1], "greater than or equal to 2"),
+        (MappoCriticConfig, "env.target_distance", [1.0], "at least 2 items"),
+        (GuidedPlansConfig, "guidance.scale", -1.0, "greater than or equal to 0"),
+        (GuidedPlansConfig, "guidance.window", 2.0, "less than or equal to 1"),
         (
             GuidedPlansConfig,
             "methods",
             ["greedy"],
             "accepted: ['baseline', 'guided', 'guided_clearance', 'collision_cost'",
         ),
-        (GuidedPlansConfig, "success_methods", ["magic"], "unknown methods ['magic']"),
-        (GuidedPlansConfig, "retiming_separation", 0.0, "greater than 0"),
+        (GuidedPlansConfig, "success_methods", ["magic"], "unknown ['magic']"),
+        (GuidedPlansConfig, "retiming.separation", 0.0, "greater than 0"),
         (GuidedPlansConfig, "repeats", 0, "greater than or equal to 1"),
-        (GuidedPlansConfig, "guidance_space", "x0", "accepted: ['noisy', 'clean']"),
-        (GuidedPlansConfig, "ascent_steps", 0, "greater than or equal to 1"),
+        (GuidedPlansConfig, "guidance.space", "x0", "'noisy' or 'clean'"),
+        (GuidedPlansConfig, "guidance.ascent_steps", 0, "greater than or equal to 1"),
+        (GuidedPlansConfig, "sampling_steps", 0, "greater than or equal to 1"),
     ],
 )
 def test_a_value_out_of_bounds_is_one_line_naming_op_and_field(config, field, value, accepted):
+    *parents, name = field.split(".")
+    values = {name: value}
+    for parent in reversed(parents):
+        values = {parent: values}
     with pytest.raises(ConfigFieldError) as info:
-        config(**{field: value})
+        config(**values)
     message = str(info.value)
-    assert message.startswith(f"{config.OP}.config.{field}")
-    assert f"= {value!r}" in message or f"= {value[0]!r}" in message
+    assert message.startswith(f"{config.OP}.config.{field}"), message
+    assert f"= {value!r}" in message or f"= {value[-1]!r}" in message, message
     assert accepted in message and "\n" not in message
+
+
+POSITIONS = {"env.offsets"}
+
+
+def _numeric_without_bounds(config: type, prefix: str = "") -> list[str]:
+    """The dotted names of config's numeric fields (nested configs, lists and optionals
+    too) whose type carries no bound."""
+
+    def bounded(hint) -> bool:
+        if isinstance(hint, annotated_types.BaseMetadata):
+            return True
+        return any(
+            bounded(part) for part in (*typing.get_args(hint), *getattr(hint, "__metadata__", ()))
+        )
+
+    def numeric(hint) -> bool:
+        return hint in (int, float) or any(numeric(part) for part in typing.get_args(hint))
+
+    missing = []
+    for name, info in config.model_fields.items():
+        hint = info.annotation
+        if isinstance(hint, type) and issubclass(hint, pydantic.BaseModel):
+            missing += _numeric_without_bounds(hint, f"{prefix}{name}.")
+        elif numeric(hint) and not (bounded(hint) or any(map(bounded, info.metadata))):
+            missing.append(f"{prefix}{name}")
+    return missing
 
 
 def test_every_numeric_field_of_every_stage_declares_its_bounds():
     """A new knob without bounds would fail deep inside numpy or torch, not at the edge."""
     for config in CONFIGS:
         assert issubclass(config, EdgeConfig) and config.OP, config
-        for name, info in config.model_fields.items():
-            if info.annotation in (int, float):
-                bounds = [m for m in info.metadata if isinstance(m, annotated_types.BaseMetadata)]
-                assert bounds, f"{config.__name__}.{name} has no bounds"
+        # Positions in the plane take any real number (the formation's offsets).
+        unbounded = set(_numeric_without_bounds(config)) - POSITIONS
+        assert unbounded == set(), config.__name__
 
 
 def test_each_config_names_an_op_of_the_code_location():
@@ -97,11 +136,11 @@ def test_cross_field_errors_of_the_library_name_the_op():
         config = GuidedPlansConfig(repeats=10, success_repeats=5)
         config.library(config.to_library)
     with pytest.raises(ConfigFieldError, match=r"^mappo_critic\.config: target_distance"):
-        config = MappoCriticConfig(target_distance_min=30.0, target_distance_max=5.0)
+        config = MappoCriticConfig(env={"target_distance": [30.0, 5.0]})
         config.library(config.to_library)
     # Ascent steps are a clean-space setting: the noisy guide says how to set it.
     with pytest.raises(ConfigFieldError, match=r"^guided_plans\.config: ascent_steps = 4 needs"):
-        config = GuidedPlansConfig(guidance_space="noisy")
+        config = GuidedPlansConfig(guidance={"space": "noisy"})
         config.library(config.to_library)
 
 
@@ -117,11 +156,11 @@ def test_cross_field_errors_of_the_library_name_the_op():
     ],
 )
 def test_an_unknown_or_missing_maze_fails_before_training(maze, accepted):
-    config = PolicyConfig(maze=maze)
+    config = PolicyConfig(env={"maze": maze})
     with pytest.raises(ConfigFieldError) as info:
-        config.checked_maze("maze")
+        config.checked_maze("env.maze")
     assert str(info.value) == (
-        f"single_agent_policy.config.maze = {maze!r} is not accepted: {accepted}"
+        f"single_agent_policy.config.env.maze = {maze!r} is not accepted: {accepted}"
     )
 
 
@@ -144,12 +183,14 @@ def mlflow_runs() -> list:
 
 def test_a_bad_value_in_a_run_fails_the_step_before_compute(instance):
     result = materialize(
-        instance, [single_agent_policy], {"single_agent_policy": {"config": {"maze": "nowhere"}}}
+        instance,
+        [single_agent_policy],
+        {"single_agent_policy": {"config": {"env": {"maze": "nowhere"}}}},
     )
     assert not result.success
     error = result.failure_data_for_node("single_agent_policy").error
     assert error.cause.cls_name == "ConfigFieldError"
-    assert "single_agent_policy.config.maze = 'nowhere'" in error.cause.message
+    assert "single_agent_policy.config.env.maze = 'nowhere'" in error.cause.message
     assert mlflow_runs() == []  # no MLflow run opened, nothing stored
     assert not (home.store_root() / "single_agent_policy").exists()
 
@@ -162,7 +203,7 @@ def test_a_choice_outside_a_literal_is_refused_before_the_run_starts(instance):
             {"diffusion_checkpoint": {"config": {"prediction": "velocity"}}},
         )
     assert "root:ops:diffusion_checkpoint:config:prediction" in str(info.value)
-    assert "Literal['sample', 'epsilon', 'v']" in str(info.value)
+    assert "Literal['epsilon', 'sample', 'v']" in str(info.value)
     assert instance.get_runs() == []
 
 

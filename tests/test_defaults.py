@@ -1,33 +1,25 @@
-"""One home for each default: the library dataclasses, the Dagster stage configs and
-configs/paper.yaml agree, for every op of the code location (pipeline/defaults.py)."""
+"""One home for each default: the Dagster stage configs are derived from the library
+dataclasses (pipeline/defaults.py), so the defaults, the launchpad and a library user
+calling ``Library()`` agree for every op, and a profile carries only what differs."""
 
 import dataclasses
-import inspect
-import typing
 from pathlib import Path
+from typing import Annotated, Literal
 
+import annotated_types
+import pydantic
 import pytest
 import yaml
 
-from pipeline.defaults import field_docstrings, library_field, library_value
-from pipeline.definitions import defs
+from pipeline.defaults import field_docstrings, library_config, library_field, library_value
+from pipeline.edge import ConfigFieldError, EdgeConfig
+from pipeline.profile import resolved, stage_configs
 
-PAPER = yaml.safe_load((Path(__file__).parents[1] / "configs" / "paper.yaml").read_text())["ops"]
-
-
-def _stage_configs() -> dict[str, type]:
-    """op name -> its Dagster Config class, for every asset and check that takes one."""
-    configs = {}
-    for assets_def in defs.get_repository_def().asset_graph.assets_defs:
-        node = assets_def.node_def
-        parameter = inspect.signature(node.compute_fn.decorated_fn).parameters.get("config")
-        if parameter is not None:
-            configs[node.name] = parameter.annotation
-    return configs
-
-
-CONFIGS = _stage_configs()
-WITH_LIBRARY = sorted(op for op, cls in CONFIGS.items() if hasattr(cls, "to_library"))
+CONFIGS = Path(__file__).parents[1] / "configs"
+PAPER = yaml.safe_load((CONFIGS / "paper.yaml").read_text())
+SMOKE = yaml.safe_load((CONFIGS / "smoke.yaml").read_text())
+STAGES = stage_configs()
+DERIVED = sorted(op for op, cls in STAGES.items() if getattr(cls, "LIBRARY_DEFAULT", None))
 
 
 def test_the_code_location_has_the_stage_configs_this_test_covers():
@@ -37,73 +29,157 @@ def test_the_code_location_has_the_stage_configs_this_test_covers():
         "diffusion_checkpoint",
         "mappo_critic",
         "guided_plans",
-    } <= set(WITH_LIBRARY)
-    assert set(PAPER) == set(CONFIGS), "configs/paper.yaml and the code location's ops differ"
+        "executed_plans",
+    } <= set(DERIVED)
 
 
-@pytest.mark.parametrize("op", sorted(CONFIGS))
-def test_paper_yaml_holds_exactly_the_dagster_defaults(op):
-    assert PAPER[op]["config"] == CONFIGS[op]().model_dump()
-
-
-@pytest.mark.parametrize("op", WITH_LIBRARY)
+@pytest.mark.parametrize("op", DERIVED)
 def test_the_dagster_defaults_build_the_library_default(op):
-    cls = CONFIGS[op]
-    library = typing.get_type_hints(cls.to_library)["return"]
+    cls = STAGES[op]
+    library = type(cls.LIBRARY_DEFAULT)
     # A library user calling Library() trains what `make run` trains.
-    assert cls().to_library() == library()
+    assert cls().to_library() == cls.LIBRARY_DEFAULT == library()
 
 
-@pytest.mark.parametrize("op", sorted(CONFIGS))
+def _leaves(value, path=""):
+    if isinstance(value, dict):
+        for key, item in value.items():
+            yield from _leaves(item, f"{path}.{key}" if path else key)
+    else:
+        yield path, value
+
+
+def test_the_paper_profile_is_the_defaults_and_the_smoke_profile_only_what_differs():
+    assert PAPER == {"ops": {}}
+    defaults = resolved({})
+    for op, entry in SMOKE["ops"].items():
+        given = dict(_leaves(entry["config"]))
+        default = dict(_leaves(defaults[op]["config"]))
+        same = [path for path, value in given.items() if default[path] == value]
+        assert same == [], f"configs/smoke.yaml repeats defaults of {op}: {same}"
+
+
+def test_a_profile_resolves_to_every_field_and_refuses_an_unknown_op():
+    smoke = resolved(SMOKE)
+    assert smoke["guided_plans"]["config"]["retiming"]["restarts"] == 2  # the profile's
+    assert smoke["guided_plans"]["config"]["retiming"]["separation"] == 0.7  # the default's
+    assert smoke["single_agent_policy"]["config"]["ppo"]["gamma"] == 0.99
+    with pytest.raises(ConfigFieldError, match=r"names ops \['guided_plan'\]; accepted: \["):
+        resolved({"ops": {"guided_plan": {"config": {}}}})
+    with pytest.raises(ConfigFieldError, match=r"^guided_plans\.config\.repeats = 0"):
+        resolved({"ops": {"guided_plans": {"config": {"repeats": 0}}}})
+
+
+def _descriptions_missing(cls: type, prefix: str = "") -> list[str]:
+    missing = []
+    for name, field in cls.model_fields.items():
+        if not field.description:
+            missing.append(f"{prefix}{name}")
+        hint = field.annotation
+        if isinstance(hint, type) and issubclass(hint, pydantic.BaseModel):
+            missing += _descriptions_missing(hint, f"{prefix}{name}.")
+    return missing
+
+
+@pytest.mark.parametrize("op", sorted(STAGES))
 def test_every_field_says_what_it_is(op):
-    for name, field in CONFIGS[op].model_fields.items():
-        assert field.description, f"{op}.config.{name} has no description"
+    assert _descriptions_missing(STAGES[op]) == []
 
 
-def test_the_lambda_sweep_shares_guided_plans_defaults():
+def test_the_lambda_sweep_shares_the_value_guide_defaults():
     from pipeline.assets.sweep import LambdaSweepConfig
 
-    sweep, plans = LambdaSweepConfig(), CONFIGS["guided_plans"]()
-    for name in ("repeats", "guidance_window", "max_gradient", "guidance_space", "ascent_steps"):
-        assert getattr(sweep, name) == getattr(plans, name), name
-    for name, field in LambdaSweepConfig.model_fields.items():
-        assert field.description, f"lambda_sweep.config.{name} has no description"
+    sweep, plans = LambdaSweepConfig(), STAGES["guided_plans"]()
+    assert sweep.repeats == plans.repeats
+    for name in ("window", "max_gradient", "space", "ascent_steps"):
+        assert getattr(sweep.guidance, name) == getattr(plans.guidance, name), name
+    assert "scale" not in type(sweep.guidance).model_fields  # each partition's own
+    assert _descriptions_missing(LambdaSweepConfig) == []
 
 
 @dataclasses.dataclass(frozen=True)
 class Inner:
-    rate: float = 0.5
+    rate: Annotated[float, annotated_types.Gt(0)] = 0.5
     """How fast, per second."""
     span: tuple[float, float] = (1.0, 2.0)
     """Shortest and longest span (m)."""
+    kinds: tuple[Literal["a", "b"], ...] = ("a",)
+    """Which kinds."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Outer:
     inner: Inner = dataclasses.field(default_factory=lambda: Inner(rate=0.25))
+    """The inner part."""
     steps: int = 10
-    clip: float | None = None
+    """Steps."""
+    clip: Annotated[float, annotated_types.Gt(0)] | None = None
     """Clip, None: off."""
+    threads: int = 2
+    """A machine setting."""
+
+
+class OuterConfig(library_config(Outer, exclude=["threads", "inner.kinds"], base=EdgeConfig)):
+    OP = "outer"
+
+
+def test_a_derived_config_nests_as_the_dataclass_and_builds_it_back():
+    config = OuterConfig()
+    assert config.model_dump() == {
+        "inner": {"rate": 0.25, "span": [1.0, 2.0]},
+        "steps": 10,
+        "clip": None,
+    }
+    assert OuterConfig.model_fields["steps"].description == "Steps."
+    assert OuterConfig.model_fields["inner"].description == "The inner part."
+    built = OuterConfig(inner={"span": [0.0, 3.0]}, clip=0.5).to_library()
+    # The outer's default of the inner (rate 0.25), the excluded fields the library's.
+    assert built == Outer(inner=Inner(rate=0.25, span=(0.0, 3.0)), clip=0.5)
+    assert isinstance(built.inner.span, tuple)
+
+
+def test_a_derived_config_checks_the_bounds_and_lengths_of_the_types():
+    with pytest.raises(
+        ConfigFieldError, match=r"^outer\.config\.inner\.rate = 0\.0 .*greater than 0"
+    ):
+        OuterConfig(inner={"rate": 0.0})
+    with pytest.raises(
+        ConfigFieldError, match=r"^outer\.config\.inner\.span = \[1\.0\] .*at least 2"
+    ):
+        OuterConfig(inner={"span": [1.0]})
+    with pytest.raises(ConfigFieldError, match=r"^outer\.config\.clip = -1\.0 .*greater than 0"):
+        OuterConfig(clip=-1.0)
+    choices = library_config(Inner)
+    with pytest.raises(pydantic.ValidationError, match=r"unknown \['c'\]; accepted: \['a', 'b'\]"):
+        choices(kinds=["a", "c"])
+
+
+def test_a_derived_config_refuses_an_undocumented_field_and_an_unknown_exclusion():
+    @dataclasses.dataclass(frozen=True)
+    class Bare:
+        steps: int = 1
+
+    with pytest.raises(ValueError, match="Bare.steps has no docstring"):
+        library_config(Bare)
+    with pytest.raises(ValueError, match=r"Outer has no fields \['speed'\] to exclude"):
+        library_config(Outer, exclude=["speed"])
 
 
 def test_library_field_takes_default_and_docstring_from_the_dataclass():
-    assert field_docstrings(Inner) == {
-        "rate": "How fast, per second.",
-        "span": "Shortest and longest span (m).",
-    }
+    assert field_docstrings(Inner)["rate"] == "How fast, per second."
     assert library_value(Outer, "inner.rate") == (0.25, Inner, "rate")  # the outer's default
     rate = library_field(Outer, "inner.rate", gt=0)
     assert (rate.default, rate.description) == (0.25, "How fast, per second.")
     assert rate.metadata[0].gt == 0
-    low = library_field(Outer, "inner.span.0", description="Shortest span (m).")
-    assert (low.default, low.description) == (1.0, "Shortest span (m).")
-    clip = library_field(Outer, "clip", encode=lambda c: c or 0.0, description="0: off.")
-    assert (clip.default, clip.description) == (0.0, "0: off.")
-
-
-def test_library_field_refuses_an_unknown_path_and_a_missing_description():
     with pytest.raises(AttributeError, match=r"Outer has no field 'inner.speed' \(at 'speed'\)"):
         library_field(Outer, "inner.speed")
-    with pytest.raises(ValueError, match="Outer.steps has no docstring"):
-        library_field(Outer, "steps")
-    assert library_field(Outer, "steps", description="Steps.").default == 10
+
+
+@pytest.mark.parametrize("profile", ["paper.yaml", "smoke.yaml", "own_maze.yaml"])
+def test_the_shipped_profiles_are_accepted_by_the_main_job(profile):
+    import dagster as dg
+
+    from pipeline.definitions import defs
+
+    run_config = yaml.safe_load((CONFIGS / profile).read_text())
+    dg.validate_run_config(defs.resolve_implicit_global_asset_job_def(), run_config)

@@ -241,7 +241,7 @@ def test_partial_rerun_recomputes_only_the_changed_assets(deployment, first_run)
     dep = deployment
     # guided_plans gets a new guidance scale; mappo_critic, an unchanged upstream, comes along.
     select = ["mappo_critic", "guided_plans", "metric_table"]
-    config = tiny_config(dep.mrdiff_home.parent / "rerun.yaml", select, guidance_scale=3.0)
+    config = tiny_config(dep.mrdiff_home.parent / "rerun.yaml", select, guidance={"scale": 3.0})
     run_id = dep.materialize(",".join(select), config)
 
     mats = materialisations(dep, run_id)

@@ -216,7 +216,7 @@ def test_two_fresh_homes_give_the_same_bytes(tmp_path, monkeypatch, _mlflow_temp
         )
 
     # MuJoCo's thread count (all cores by default) changes no byte of the cars' runs.
-    execution = {"config": {**OPS["executed_plans"]["config"], "nthread": 1}}
+    execution = {"config": {**OPS["executed_plans"]["config"], "sim": {"nthread": 1}}}
     one_thread = materialise({**OPS, "executed_plans": execution}, LINEAGE[-2:])
     for name in LINEAGE[-2:]:
         assert one_thread[name].data_version != second[name].data_version  # another config

@@ -198,7 +198,8 @@ def test_unreachable_tracking_server_fails_fast_and_loses_nothing(served, monkey
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     start = time.monotonic()
     # A new seed is a cache miss: the failure must come before any training.
-    result = materialize(served.instance, "single_agent_policy", single_agent_policy={"seed": 1})
+    seeded = {"ppo": {**TINY_PIPELINE_OPS["single_agent_policy"]["config"]["ppo"], "seed": 1}}
+    result = materialize(served.instance, "single_agent_policy", single_agent_policy=seeded)
     elapsed = time.monotonic() - start
     assert not result.success
     assert elapsed < 30, elapsed

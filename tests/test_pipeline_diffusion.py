@@ -82,11 +82,14 @@ def test_plan_quality_check_fails_on_walls_dynamics_or_big_steps():
     assert not check({**good, "within_limits_share": 0.9})
 
 
-def test_the_checks_wall_levers_are_the_library_defaults_and_zero_means_off():
+def test_the_checks_wall_levers_are_the_library_defaults_and_none_means_off():
     assert WallSafetyFields().to_library() == WallSafetyConfig()
-    fields = WallSafetyFields(clearance_cap=2.0, max_gradient=0.0, max_route_ratio=1.5)
+    fields = WallSafetyFields(clearance_cap=2.0, max_gradient=None, max_route_ratio=1.5)
     levers = fields.to_library()
     assert (levers.clearance_cap, levers.max_gradient, levers.max_route_ratio) == (2.0, None, 1.5)
+    message = r"plan_quality.config.wall_safety.max_gradient = 0.0 is not accepted: .* greater"
+    with pytest.raises(ConfigFieldError, match=message):
+        DiffusionCheckConfig(wall_safety={"max_gradient": 0.0})
     message = r"plan_quality.config.wall_safety.attempts = 0 is not accepted: .* greater than"
     with pytest.raises(ConfigFieldError, match=message):
         DiffusionCheckConfig(wall_safety={"attempts": 0})

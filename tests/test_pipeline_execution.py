@@ -118,14 +118,14 @@ def test_executed_plans_lineage_cache_figures_and_edge(instance):
     assert again.success and all(hits(again).values())
     assert materialisation(again, "executed_plans")["gif"].value == meta["gif"].value
     # A follower knob recomputes exactly the two execution assets.
-    retuned = run(instance, speed_gain=1.0)
+    retuned = run(instance, follower={"speed_gain": 1.0})
     assert retuned.success
     assert {k for k, hit in hits(retuned).items() if not hit} == EXECUTION
     # A bad value fails at the edge with the field's name.
-    bad = run(instance, selection=[executed_plans.key], speed_gain=-1.0)
+    bad = run(instance, selection=[executed_plans.key], follower={"speed_gain": -1.0})
     assert not bad.success
     message = str(bad.failure_data_for_node("executed_plans").error)
-    assert "executed_plans.config.speed_gain = -1.0 is not accepted" in message
+    assert "executed_plans.config.follower.speed_gain = -1.0 is not accepted" in message
 
 
 def _executed(errors: list[float], at_goal: list[bool], method: str) -> pd.DataFrame:

@@ -21,8 +21,12 @@ pytestmark = pytest.mark.slow
 ASSETS = [mappo_critic, mappo_formation_error]
 # A tiny profile (a few seconds): an untrained team, so the check's threshold is lifted.
 # The set critic trains 7 team sizes, one copy each here: 51 rows a step, 3 updates.
-TINY = {"total_steps": 51 * 32 * 3, "num_envs": 8, "num_steps": 32, "max_steps": 40}
-TINY |= {"eval_episodes": 4, "hidden": 32}
+TINY = {
+    "ppo": {"total_steps": 51 * 32 * 3, "num_steps": 32, "hidden": 32},
+    "env": {"max_steps": 40},
+    "num_envs": 8,
+    "eval_episodes": 4,
+}
 CHECK = {"max_formation_error": 100.0, "max_goal_distance": 100.0}
 
 
@@ -57,7 +61,7 @@ def test_materialise_track_cache_and_load_the_critic(instance):
     client = MlflowClient(tracking_uri=home.mlflow_tracking_uri())
     run_id = meta(first, "mlflow_run_id")
     params = client.get_run(run_id).data.params
-    assert params["ppo.total_steps"] == str(TINY["total_steps"])
+    assert params["ppo.total_steps"] == str(TINY["ppo"]["total_steps"])
     assert params["env.target_distance"] == "[2.0, 35.0]"
     # The set critic (the default) logs each team size's formation error.
     history = client.get_metric_history(run_id, "formation_error_n4")
@@ -82,7 +86,7 @@ def test_materialise_track_cache_and_load_the_critic(instance):
     assert meta(second, "cache_hit") is True
     assert meta(second, "cache_key") == meta(first, "cache_key")
     assert meta(second, "eval_formation_error_m") == meta(first, "eval_formation_error_m")
-    third = run(instance, seed=1)
+    third = run(instance, ppo={**TINY["ppo"], "seed": 1})
     assert meta(third, "cache_hit") is False
 
 

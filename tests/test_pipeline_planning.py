@@ -64,15 +64,15 @@ def test_six_assets_plans_metrics_and_partial_rerun(instance):
     paper_baseline = metrics[(metrics.scenario == "paper") & (metrics.method == "baseline")]
     assert logged["paper.baseline.r_agent_mean"] == pytest.approx(paper_baseline.r_agent.mean())
     # Changing lambda recomputes guided_plans and metric_table only.
-    second = run(instance, guidance_scale=3.0)
+    second = run(instance, guidance={"scale": 3.0})
     assert second.success
     recomputed = {k for k, hit in hits(second).items() if not hit}
     assert recomputed == {"guided_plans", "metric_table", "executed_plans", "execution_table"}
     # A bad value fails at the edge with the field's name, before any compute.
-    bad = run(instance, selection=[guided_plans.key], guidance_scale=-1.0)
+    bad = run(instance, selection=[guided_plans.key], guidance={"scale": -1.0})
     assert not bad.success
     message = str(bad.failure_data_for_node("guided_plans").error)
-    assert "guided_plans.config.guidance_scale = -1.0 is not accepted" in message
+    assert "guided_plans.config.guidance.scale = -1.0 is not accepted" in message
     assert "greater than or equal to 0" in message
     bad = run(instance, selection=[guided_plans.key], scenarios=["nowhere"])
     message = str(bad.failure_data_for_node("guided_plans").error)

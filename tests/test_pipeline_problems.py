@@ -32,7 +32,7 @@ def test_the_partitions_are_the_sets_of_every_split():
 def test_a_set_is_planned_by_both_planners_and_judged(instance, tmp_path):
     materialize_tiny(instance, ["single_agent_policy", "trajectories", "diffusion_checkpoint"])
     config = tmp_path / "problems.yaml"
-    plans = {"count": 2, "rounds": 1, "time_limit": 30.0}
+    plans = {"count": 2, "model": {"rounds": 1}, "time_limit": 30.0}
     config.write_text(yaml.safe_dump({"ops": {"problem_plans": {"config": plans}}}))
     env = {**os.environ, "DAGSTER_HOME": str(home.dagster_home())}
     command = [

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.slow
 
 ASSETS = [single_agent_policy, trajectories, policy_held_out_success, trajectories_valid]
 # A quick profile: a weak policy is enough to exercise every path.
-POLICY = {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 16}
+POLICY = {"ppo": {"total_steps": 40_960}, "num_envs": 32, "eval_pairs": 16}
 CHECK = {"min_success": 0.0}
 TRAJ = {"n_trajectories": 12, "batch": 24, "corner_share": 0.0, "max_failure_share": 0.97}
 
@@ -175,7 +175,12 @@ def test_an_edited_maze_file_retrains_and_a_shipped_name_keeps_its_key(instance,
     maze = tmp_path / "mine.yaml"
     text = (Path(mrdiff.__file__).parent / "mazes" / "paper.yaml").read_text()
     maze.write_text(text)
-    tiny = {"maze": str(maze), "total_steps": 256, "num_envs": 8, "num_steps": 16, "eval_pairs": 2}
+    tiny = {
+        "env": {"maze": str(maze)},
+        "ppo": {"total_steps": 256, "num_steps": 16},
+        "num_envs": 8,
+        "eval_pairs": 2,
+    }
     select = ("single_agent_policy",)
     first, _ = run(instance, select, policy=tiny)
     assert meta(first, "single_agent_policy", "cache_hit") is False

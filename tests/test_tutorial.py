@@ -143,7 +143,7 @@ def test_the_shipped_config_is_the_page_s_and_names_its_files():
     ops = yaml.safe_load(text)["ops"]
     scenario = yaml.safe_load(saved_files()["my_scenario.yaml"])
     assert ops["guided_plans"]["config"]["scenarios"] == ["my_scenario.yaml"]
-    assert ops["single_agent_policy"]["config"]["maze"] == scenario["maze"]
+    assert ops["single_agent_policy"]["config"]["env"]["maze"] == scenario["maze"]
     assert ops["diffusion_checkpoint"]["config"]["maze"] == scenario["maze"]
     command = only("bash", "dagster asset materialize")
     assert f"-m pipeline --select '*' -c {CONFIG}" in command

@@ -4,7 +4,9 @@ Untrained-quality models, so the asset checks' thresholds are lifted.
 """
 
 TINY_OPS = {
-    "single_agent_policy": {"config": {"total_steps": 40_960, "num_envs": 32, "eval_pairs": 8}},
+    "single_agent_policy": {
+        "config": {"ppo": {"total_steps": 40_960}, "num_envs": 32, "eval_pairs": 8}
+    },
     "trajectories": {
         "config": {
             "n_trajectories": 16,
@@ -30,10 +32,9 @@ TINY_OPS = {
     # training, are most of this stage's time.
     "mappo_critic": {
         "config": {
-            "total_steps": 3072,
+            "ppo": {"total_steps": 3072, "num_steps": 32},
+            "env": {"max_steps": 60},
             "num_envs": 8,
-            "num_steps": 32,
-            "max_steps": 60,
             "eval_episodes": 4,
             "eval_team_sizes": [8],
         }
@@ -63,7 +64,7 @@ TINY_PIPELINE_OPS = {
             ],
             "repeats": 2,
             "success_repeats": 2,
-            "retiming_restarts": 0,
+            "retiming": {"restarts": 0},
             "attempts": 2,  # one more sample of a plan that is not collision-free
         }
     },

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymapf
 
+from mrdiff.bounds import NonNegative, NonNegativeInt, Positive
 from mrdiff.coordination.dependency_timing import (
     drive_in_order,
     speed_caps,
@@ -59,14 +60,14 @@ class GridPlannerConfig:
 
     solver: str = "lacam"
     """A pymapf solver name (`pymapf.available_solvers()`)."""
-    cell: float = 0.75
+    cell: Positive = 0.75
     """Grid cell size (m): at least the separation over sqrt 2, so that two robots on a
     conflict-free grid plan, moving at once, stay apart."""
-    margin: float = 0.15
+    margin: NonNegative = 0.15
     """Clearance a free cell's centre keeps beyond the body radius (m): room for smoothing."""
     diagonals: bool = False
     """8-connected moves instead of 4-connected."""
-    shortcut: float | None = 0.55
+    shortcut: Positive | None = 0.55
     """With timing "order", the largest distance (m) a shortcut may stray from the robot's own
     cell-centre path: each run of waypoints that a straight segment can replace, the segment
     keeping the body plus `margin` off the walls and within this distance of the cells, is
@@ -74,10 +75,10 @@ class GridPlannerConfig:
     apart: the robots of a pair that then comes closer than the separation drive their
     unshortened paths, then their unsmoothed ones, round after round, until no such pair is
     left. None: no shortcuts."""
-    smoothing: int = 3
+    smoothing: NonNegativeInt = 3
     """Corner-cutting passes over each path: faster corners, but a cut corner also cuts the
     side-steps a grid plan makes to let another robot by."""
-    corner_reach: float | None = 0.3
+    corner_reach: Positive | None = 0.3
     """With timing "order", each corner-cutting pass cuts at most this far (m) from a corner;
     None (and the other timings): a quarter of each leg."""
     timing: str = "order"

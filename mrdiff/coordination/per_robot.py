@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
+from mrdiff.bounds import Count, NonNegative, NonNegativeInt, Positive
 from mrdiff.coordination.lanes import keep_right
 from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
@@ -64,39 +65,39 @@ class ModelPlannerConfig:
 
     wall_safety: WallSafetyConfig = field(default_factory=WallSafetyConfig)
     """The wall cost and attempts of each robot's path."""
-    place_scale: float = 0.003
+    place_scale: NonNegative = 0.003
     """Weight of the term that keeps each path off the other robots' starts and goals (0:
     off)."""
-    conflict_scale: float = 0.001
+    conflict_scale: NonNegative = 0.001
     """Weight of the conflict term on a replanned robot: off the timed plans of the robots
     kept, near the same time (`mrdiff.guidance.conflict`; 0: off)."""
-    conflict_margin: float = 0.8
+    conflict_margin: Positive = 0.8
     """Distance the conflict term pushes below (m)."""
-    conflict_window: int = 5
+    conflict_window: NonNegativeInt = 5
     """Timesteps before and after the same t that the conflict term also keeps clear of."""
-    separation_scale: float = 0.003
+    separation_scale: NonNegative = 0.003
     """Weight of the separation term between the robots of one draw, which are then sampled
     as one team: their paths kept apart at the model's same time, so that where one robot
     must pass another the two paths take two lanes (0: each path sampled alone;
     docs/decisions.md says why 0.003)."""
-    separation_margin: float = 0.8
+    separation_margin: Positive = 0.8
     """Distance the separation term pushes below (m)."""
-    lane_offset: float = 0.0
+    lane_offset: NonNegative = 0.0
     """Shift of each sampled path to the right of its direction of travel, so that opposing
     streams pass on separate lanes (m; `mrdiff.coordination.lanes`; 0: off)."""
-    lane_clearance: float = 0.33
+    lane_clearance: NonNegative = 0.33
     """Distance from every wall that the lane shift keeps (m): the body and a margin."""
     retiming: RetimingConfig = field(
         default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
     )
     """The timing of the paths (kind "accel": within the car's limits)."""
-    sampling_steps: int | None = 64
+    sampling_steps: Count | None = 64
     """DDPM steps of each path, evenly spaced over the model's (respaced), or all of the
     model's when it has no more; None: all of them (why 64: docs/decisions.md, "Per-robot
     problems: the criterion, the timing, the planners")."""
-    rounds: int = 8
+    rounds: Count = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
-    timing_horizon: int | None = None
+    timing_horizon: Count | None = None
     """States of the joint plan: each sampled path is stretched evenly to this many before it
     is timed, so a timing may take longer than the model's horizon (waits included); None:
     the model's horizon."""

@@ -25,12 +25,13 @@ those robots keep their planned timing.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, get_args
+from typing import Annotated, Literal, get_args
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
+from mrdiff.bounds import Gt, Le, NonNegative, NonNegativeInt, Positive
 from mrdiff.coordination.accel_timing import accel_timing_index, turn_speed_cap
 from mrdiff.evaluation.metrics import step_distances
 from mrdiff.sim.car import SimConfig
@@ -62,29 +63,29 @@ class RetimingConfig:
     kind: RetimingKind = "profile"
     """"delay": a start delay then constant speed; "profile": any speed profile (DP) with
     bounded steps; "accel": any speed profile within the car's acceleration limits."""
-    separation: float = 0.7
+    separation: Positive = 0.7
     """Distance every pair keeps, at the states and along the steps (m): rho_agent (0.508)
     plus room for the cars' tracking error (docs/decisions.md, "Collision-free joint plans")."""
-    margin: float = 0.05
+    margin: NonNegative = 0.05
     """Extra distance the search keeps from the earlier robots' states and steps (m), so
     that the exact step-wise check, with both robots moving, passes."""
-    max_step: float = 0.42
+    max_step: Positive = 0.42
     """Largest step (m): the car's top speed times the control period."""
-    max_speedup: float = 2.0
+    max_speedup: Positive = 2.0
     """Steps are also at most this many times the plan's mean step, so that catching up
     after a wait stays within the plan-quality bound (no step over 3x the median)."""
-    resolution: float = 0.05
+    resolution: Positive = 0.05
     """Arc-length grid of the speed-profile search (m); finer for short paths, so that the
     largest step spans at least GRID_STEPS points."""
-    restarts: int = 12
+    restarts: NonNegativeInt = 12
     """Times a robot that finds no timing is moved to the front and the order restarts."""
     limits: CarLimits = field(default_factory=CarLimits)
     """The car's limits that the accel kind keeps to."""
-    control_period: float = SimConfig().control_period
+    control_period: Positive = SimConfig().control_period
     """Seconds between two states (the accel kind's acceleration is per period)."""
     longest_first: bool = False
     """Time the robots longest path first (least slack first) instead of shortest first."""
-    limit_share: float = 0.9
+    limit_share: Annotated[float, Gt(0), Le(1)] = 0.9
     """Share of the car's acceleration and lateral limits the accel kind plans to: a chord
     across a bend is shorter than the arc it spans, and the car tracks with some error."""
     stop_at_goal: bool = True

@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from mrdiff.bounds import Count, NonNegative, NonNegativeInt, OpenShare, Positive
 from mrdiff.diffusion.schedule import NoiseSchedule, ScheduleKind
 from mrdiff.diffusion.spline import acceleration_smoother, bspline_basis, greville_abscissae
 from mrdiff.diffusion.unet import TemporalUnet, check_horizon
@@ -65,9 +66,10 @@ def _same_weights(old: tuple, new: tuple) -> bool:
 class DiffusionConfig:
     """The diffusion_checkpoint stage; defaults are the paper profile."""
 
-    n_steps: int = 256
+    n_steps: Count = 256
     """Denoising steps T (the paper's 256)."""
     schedule: ScheduleKind = "cosine"
+    """Noise schedule of the forward process."""
     prediction: Prediction = "sample"
     """What the network predicts: the noise ("epsilon", the paper's L_traj-gen), the clean
     trajectory ("sample", as Diffuser's maze2d models do) or v = sqrt(abar) eps -
@@ -77,11 +79,11 @@ class DiffusionConfig:
     columns: tuple[str, ...] | None = None
     """Trajectory-table columns the model generates; x and y must come first. None: x, y
     when knots > 0 (a spline of positions), else x, y, vx, vy."""
-    knots: int = 32
+    knots: NonNegativeInt = 32
     """0: the network generates all H states. K > 0: it generates K control points of a
     clamped cubic B-spline evaluated at the H states (positions only: columns must be
     x, y; K must divide by 2^(levels - 1)); docs/decisions.md, "Diffusion"."""
-    end_weight: float = 10.0
+    end_weight: Positive = 10.0
     """Loss weight of the generated rows next to the inpainted start and goal, where a
     network's error shows as a jump (1: every row alike)."""
     arrive_at_rest: bool = False
@@ -92,7 +94,7 @@ class DiffusionConfig:
     constant-speed straight line from start to goal instead of the plan itself. Short plans
     then keep an even speed (no jumps), but plans cut more corners, so it is off;
     docs/decisions.md, "Diffusion"."""
-    smoothing: float = 300.0
+    smoothing: NonNegative = 300.0
     """Tau of an acceleration prior on every clean plan the network predicts. Each
     reverse step replaces the prediction p by argmin_q ||q - p||^2 + tau ||accelerations||^2
     (the states' second differences, in steps; the inpainted ends fixed; one fixed linear map),
@@ -101,21 +103,26 @@ class DiffusionConfig:
     with knots, else the 176 states), so a tau is not the same strength in both. Sampling
     only: the training is the same. 0: off. 300 is chosen with knots = 32 on held-out pairs
     other than the check's (docs/decisions.md, "Diffusion")."""
-    dim: int = 32
+    dim: Count = 32
     """Channels of the U-Net's first level (docs/decisions.md, "Diffusion")."""
-    dim_mults: tuple[int, ...] = (1, 2, 4)
+    dim_mults: tuple[Count, ...] = (1, 2, 4)
     """Channel multipliers per level; the horizon must divide by 2^(levels - 1)."""
-    kernel: int = 5
-    epochs: int = 100
+    kernel: Count = 5
+    """Temporal convolution width of the U-Net's blocks."""
+    epochs: Count = 100
     """Passes over the data set (the paper's 40; docs/decisions.md, "Diffusion")."""
-    batch_size: int = 32
-    learning_rate: float = 1e-3
-    ema_decay: float = 0.99
+    batch_size: Count = 32
+    """Trajectories per step."""
+    learning_rate: Positive = 1e-3
+    """Adam learning rate."""
+    ema_decay: OpenShare = 0.99
     """Decay of the weight average used for sampling."""
-    clip_x0: float | None = 1.0
+    clip_x0: Positive | None = 1.0
     """Clip the predicted clean trajectory to this range in normalised units (None: off)."""
-    seed: int = 0
-    torch_threads: int = 2
+    seed: NonNegativeInt = 0
+    """Seed of initialisation and batches."""
+    torch_threads: Count = 2
+    """Threads for torch during training."""
 
     def __post_init__(self) -> None:
         if self.columns is None:

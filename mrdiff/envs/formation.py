@@ -34,6 +34,7 @@ Terminates for all agents on success; truncates after max_steps.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import gymnasium as gym
 import numpy as np
@@ -41,6 +42,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from pettingzoo import ParallelEnv
 
+from mrdiff.bounds import Count, Ge, NonNegative, Positive
 from mrdiff.envs.common import single_threaded, with_overrides
 from mrdiff.joint_state import (
     SPEED_SCALE,
@@ -83,38 +85,38 @@ _OBS_BOUND = 100.0
 class FormationConfig:
     """Everything that defines the formation task."""
 
-    n_agents: int = 4
+    n_agents: Annotated[int, Ge(2)] = 4
     """Number of robots N."""
     offsets: tuple[tuple[float, float], ...] | None = None
     """Per-robot place relative to the centroid [(x, y)]; None: the paper's cross for 4
     robots, a grid 1.5 m apart otherwise (`grid_offsets`)."""
-    neighbours: int | None = None
+    neighbours: Count | None = None
     """Observe this many nearest other robots (a width fixed across team sizes); None:
     every other robot in index order, as the joint state's block."""
-    target_distance: tuple[float, float] = (2.0, 20.0)
+    target_distance: tuple[NonNegative, NonNegative] = (2.0, 20.0)
     """Range of the start-centroid to target distance (m), sampled uniformly."""
-    spawn_spread: tuple[float, float] = (0.0, 1.5)
+    spawn_spread: tuple[NonNegative, NonNegative] = (0.0, 1.5)
     """Robots spawn at centroid + offsets * u, u uniform in this range: 0 is a crowd."""
-    spawn_noise: float = 0.5
+    spawn_noise: NonNegative = 0.5
     """Standard deviation of extra spawn jitter (m)."""
-    min_spawn_separation: float = 2 * ROBOT_RADIUS + 0.05
+    min_spawn_separation: NonNegative = 2 * ROBOT_RADIUS + 0.05
     """Spawned robot centres are at least this far apart (m)."""
-    goal_radius: float = 0.5
+    goal_radius: Positive = 0.5
     """Success when every robot is this close to its own goal (m)."""
-    max_steps: int = 200
+    max_steps: Count = 200
     """Episode step limit (one step is the control period, 0.14 s)."""
-    proximity_radius: float = 2 * ROBOT_RADIUS
+    proximity_radius: NonNegative = 2 * ROBOT_RADIUS
     """Pairs of robots closer than this (m) are penalised every step; the default is the
     paper's rho_agent = 0.508 m."""
-    formation_weight: float = 0.05
+    formation_weight: NonNegative = 0.05
     """Penalty per metre of mean formation error."""
-    progress_weight: float = 1.0
+    progress_weight: NonNegative = 1.0
     """Reward per metre drop of the mean distance to the robots' own goals."""
-    proximity_weight: float = 0.5
+    proximity_weight: NonNegative = 0.5
     """Penalty per pair of robots closer than proximity_radius."""
-    step_cost: float = 0.01
+    step_cost: NonNegative = 0.01
     """Reward subtracted every step."""
-    success_bonus: float = 10.0
+    success_bonus: NonNegative = 10.0
     """Reward when every robot is at its goal."""
     sim: SimConfig = field(default_factory=SimConfig)
     """Physics and control timing."""

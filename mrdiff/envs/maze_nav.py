@@ -37,6 +37,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from mrdiff.bounds import Count, NonNegative, NonNegativeInt, Positive
 from mrdiff.envs.common import single_threaded, with_overrides
 from mrdiff.maze import Maze, load_maze
 from mrdiff.sim.batch import BatchSim
@@ -63,37 +64,37 @@ class MazeNavConfig:
 
     maze: str = "paper"
     """Shipped maze name or path of a maze YAML file."""
-    n_rays: int = 16
+    n_rays: Count = 16
     """Lidar rays, evenly spaced around the car."""
-    ray_range: float = 6.0
+    ray_range: Positive = 6.0
     """Lidar range (m)."""
-    lookahead: float = 2.0
+    lookahead: Positive = 2.0
     """Distance along the geodesic route to the waypoint in the observation (m)."""
-    goal_radius: float = 0.5
+    goal_radius: Positive = 0.5
     """The episode succeeds when the car centre is this close to the goal (m)."""
-    max_steps: int = 176
+    max_steps: Count = 176
     """Step limit; the paper's horizon H."""
-    clearance: float = ROBOT_RADIUS + 0.15
+    clearance: NonNegative = ROBOT_RADIUS + 0.15
     """Minimum wall distance of sampled starts and goals (m)."""
-    min_route: float = 2.0
+    min_route: NonNegative = 2.0
     """Shortest geodesic route between a sampled start and goal (m)."""
-    max_route: float = 45.0
+    max_route: Positive = 45.0
     """Longest route (m), so that the route fits max_steps at a plausible speed."""
-    goal_pool: int = 512
+    goal_pool: Count = 512
     """Goals are drawn from this many fixed free points, whose distance fields are cached."""
-    pool_seed: int = 0
+    pool_seed: NonNegativeInt = 0
     """Seed of the goal pool (not of the episodes)."""
-    geodesic_resolution: float = 0.25
+    geodesic_resolution: Positive = 0.25
     """Cell size of the geodesic distance grid (m)."""
-    progress_weight: float = 1.0
+    progress_weight: NonNegative = 1.0
     """Reward per metre of geodesic progress."""
-    step_cost: float = 0.01
+    step_cost: NonNegative = 0.01
     """Reward subtracted every step."""
-    wall_weight: float = 0.1
+    wall_weight: NonNegative = 0.1
     """Penalty at zero clearance, falling linearly to 0 at wall_margin."""
-    wall_margin: float = 0.45
+    wall_margin: NonNegative = 0.45
     """Distance from a wall below which the proximity penalty starts (m)."""
-    success_bonus: float = 10.0
+    success_bonus: NonNegative = 10.0
     """Reward on reaching the goal."""
     sim: SimConfig = field(default_factory=SimConfig)
     """Physics and control timing."""

@@ -12,11 +12,13 @@ contact when one occurred during the control period that ends at t.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
+from mrdiff.bounds import Ge, Le, Positive
 from mrdiff.evaluation.metrics import interference
 from mrdiff.maze import Maze, load_maze
 from mrdiff.sim.batch import BatchSim
@@ -51,11 +53,12 @@ class ExecutionConfig:
     """The executed_plans stage; defaults are the paper profile."""
 
     follower: FollowerConfig = field(default_factory=FollowerConfig)
+    """The pure-pursuit follower that drives each car along its plan."""
     sim: SimConfig = field(default_factory=SimConfig)
     """The car's timing: its control period is the plans' timestep."""
-    goal_radius: float = 0.5
+    goal_radius: Positive = 0.5
     """A robot has reached its goal when it ends this close to it (m)."""
-    flip_up_z: float = 0.5
+    flip_up_z: Annotated[float, Ge(-1), Le(1)] = 0.5
     """A car is flipped once its chassis' up axis has a world-z component below this (60 deg)."""
 
     def __post_init__(self) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, get_args
 
+from mrdiff.bounds import Count, NonNegative, Positive, Share
+
 __all__ = ["GuidanceConfig", "GuidanceSpace"]
 
 GuidanceSpace = Literal["noisy", "clean"]
@@ -17,16 +19,16 @@ class GuidanceConfig:
     `convoy`, `convoy8` and `convoy16`, never on a test scenario (docs/decisions.md, "The
     guided drop" and "More robots: the set critic")."""
 
-    scale: float = 0.005
+    scale: NonNegative = 0.005
     """lambda: weight of grad V in the guide term (chosen by `make sweep` on `ring`,
     `convoy`, `convoy8` and `convoy16` for the set critic, in the clean space; the noisy space
     needs ~1e3-1e4x more, as Sigma_t scales it)."""
-    window: float = 0.25
+    window: Share = 0.25
     """Share of the reverse steps that are guided, the last (least noisy) ones, as MPD does:
     step t is guided when t < window * T (1: every step). In the clean space shifts before
     the last quarter are denoised away, so 0.25 guides for a quarter of the cost
     (docs/decisions.md, "The guided drop")."""
-    max_gradient: float | None = None
+    max_gradient: Positive | None = None
     """Clip each state's guide term to this norm (normalised units); None: off."""
     space: GuidanceSpace = "clean"
     """Where the guide acts. "noisy": Algorithm 1, grad V(X_t) of the noisy sample added to
@@ -34,27 +36,27 @@ class GuidanceConfig:
     whose lambda grad V shifts tau_0 before the posterior mean: the critic sees plans like
     those it trained on, and the late steps, where Sigma_t is ~1e-4, still move the plan
     (docs/decisions.md, "The guided drop")."""
-    ascent_steps: int = 4
+    ascent_steps: Count = 4
     """"clean" space only: the shift of tau_0 is this many gradient steps of lambda / steps
     each, every one taken where the last one ended, so the wall term sees the plan the value
     term pushed (one step overshoots into walls it cannot see; docs/decisions.md)."""
-    clearance_scale: float = 0.0
+    clearance_scale: NonNegative = 0.0
     """Weight of the wall-clearance term (0: none)."""
-    clearance_margin: float = 0.5
+    clearance_margin: Positive = 0.5
     """States closer than this to a wall (m) are pushed away."""
-    clearance_cap: float | None = 2.0
+    clearance_cap: Positive | None = 2.0
     """The wall term's shortfall is capped at this many margins, so that states deep in a
     wall or far outside the arena are not pulled (uncapped and unclipped, the pull can make
     the sampler diverge); None: uncapped, for use with `max_gradient`."""
-    separation_scale: float = 0.0
+    separation_scale: NonNegative = 0.0
     """Weight of the analytic separation cost between robots (`mrdiff.guidance.
     separation`; 0: none). No critic: the ablation of the learned value."""
-    separation_margin: float = 0.7
+    separation_margin: Positive = 0.7
     """Pairs of states closer than this (m) are pushed apart (rho_agent is 0.508 m)."""
-    place_scale: float = 0.0
+    place_scale: NonNegative = 0.0
     """Weight of the cost of passing near the other robots' starts and goals, where they
     stand still (`mrdiff.guidance.place`; 0: none)."""
-    place_margin: float = 0.8
+    place_margin: Positive = 0.8
     """States closer than this (m) to another robot's start or goal are pushed away."""
 
     def __post_init__(self) -> None:

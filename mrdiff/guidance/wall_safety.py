@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from mrdiff.bounds import Count, NonNegative, Positive, Share
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.diffusion.spline import fit_control_points
 from mrdiff.envs.maze_nav import MazeNavConfig
@@ -48,32 +49,32 @@ class WallSafetyConfig:
     validation trips (docs/decisions.md, "Wall-safe single-robot plans"); WallSafetyConfig(
     clearance_scale=0, attempts=1) is the plain sampler."""
 
-    clearance_scale: float = 0.003
+    clearance_scale: NonNegative = 0.003
     """Weight of the wall cost -sum_t max(margin - sdf(p_t), 0)^2 on the predicted clean plan
     (0: off)."""
-    clearance_margin: float = 0.5
+    clearance_margin: Positive = 0.5
     """States closer than this to a wall (m) are pushed away."""
-    clearance_cap: float | None = None
+    clearance_cap: Positive | None = None
     """Cap of each state's shortfall, in margins (None: uncapped: a state deep in a wall is
     pushed too, where a cap of 2 margins left it)."""
-    window: float = 0.25
+    window: Share = 0.25
     """Share of the reverse steps, the last ones, that the wall cost acts on."""
-    max_gradient: float | None = None
+    max_gradient: Positive | None = None
     """Clip each state's shift to this norm (normalised units); None: off."""
     smooth_shift: bool = False
     """Pass the wall cost's shift of each predicted clean plan through the model's smoothing
     prior too (the linear map it applies to the network's prediction), so that a push out of
     a wall is spread over the plan instead of making a jump; needs a model with smoothing."""
-    projection_window: float = 0.0
+    projection_window: Share = 0.0
     """Share of the reverse steps, the last ones, on which each predicted state closer than
     clearance_margin to a wall is moved out along the wall distance's gradient and the plan
     refitted to the moved states (0: off)."""
-    candidates: int = 1
+    candidates: Count = 1
     """Samples per robot drawn together; the valid one with the most clearance is kept."""
-    attempts: int = 4
+    attempts: Count = 4
     """Samples per robot in all, counting the first: the plans not yet valid are sampled
     again from fresh noise until valid or out of attempts."""
-    max_route_ratio: float | None = None
+    max_route_ratio: Positive | None = None
     """A plan longer than this times the body's shortest route is not valid either (sampled
     again); None: no bound."""
 

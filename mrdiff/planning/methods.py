@@ -19,6 +19,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
+from mrdiff.bounds import Count, NonNegative, NonNegativeInt
 from mrdiff.coordination.retiming import RetimingConfig, RetimingKind
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.guidance import GuidanceConfig
@@ -92,10 +93,11 @@ class PlanningConfig:
     """The guided_plans stage; defaults are the paper profile."""
 
     methods: tuple[Method, ...] = METHODS
-    repeats: int = 10
+    """Planners to run, each by its name (`mrdiff.planning.methods.METHODS`)."""
+    repeats: Count = 10
     """Paired joint plans per method (the paper's 10) that the interference rates and their
     paired intervals are taken over: the first `repeats` of the plans."""
-    success_repeats: int = 50
+    success_repeats: Count = 50
     """Joint plans, from independent noise, that each of `success_methods` plans and its
     collision-free rate is taken over (>= repeats; ten give a rate in steps of 10 %)."""
     success_methods: tuple[Method, ...] = (
@@ -117,11 +119,11 @@ class PlanningConfig:
     others' starts and goals'; a method's guide has the terms it names (`METHOD_SPECS`) at
     these weights, the others at 0 (weights chosen on the validation scenarios,
     docs/decisions.md, "The guided drop" and "Collision-free joint plans")."""
-    separation_clearance_scale: float = 0.003
+    separation_clearance_scale: NonNegative = 0.003
     """Weight of the wall term in the methods with the separation cost, in place of
     guidance.clearance_scale: pushed apart, robots reach walls the value guide leaves alone
     (docs/decisions.md, "Collision-free joint plans")."""
-    attempts: int = 3
+    attempts: Count = 3
     """Samples a joint plan of `retried_methods` may take: a plan that fails the strict
     criterion (`mrdiff.evaluation.success.joint_success`: pairs, walls by body, the car's
     limits, goal) is sampled again from fresh noise, up to this many samples in all, and the
@@ -137,13 +139,15 @@ class PlanningConfig:
     costly, and the validation ranks by both, docs/decisions.md, "Collision-free joint plans")."""
     retiming: RetimingConfig = field(default_factory=RetimingConfig)
     """How the retimed and profiled methods re-time their plans (its kind is the method's)."""
-    sampling_steps: int | None = None
+    sampling_steps: Count | None = None
     """DDPM steps a plan takes, evenly spaced over the model's n_steps with the schedule
     respaced to them (`TrajectoryDiffusion.sampling_times`); None: all n_steps (the paper's
     256). Fewer steps plan proportionally faster, and the guides act on fewer steps: the
     paper profile keeps all (docs/results.md, "Fewer sampling steps")."""
-    seed: int = 0
-    torch_threads: int = 2
+    seed: NonNegativeInt = 0
+    """Seed of the shared initial and step noise."""
+    torch_threads: Count = 2
+    """Threads for torch while planning."""
 
     def __post_init__(self) -> None:
         unknown = [m for m in self.methods if m not in METHODS]

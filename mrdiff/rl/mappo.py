@@ -18,11 +18,12 @@ from __future__ import annotations
 import functools
 from collections import deque
 from dataclasses import asdict, dataclass, field, replace
-from typing import Literal, get_args
+from typing import Annotated, Literal, get_args
 
 import numpy as np
 import torch
 
+from mrdiff.bounds import Count, Ge, NonNegativeInt, OpenShare
 from mrdiff.critics.team import SetValueNet
 from mrdiff.envs.formation import FormationConfig, FormationVecEnv
 from mrdiff.joint_state import TEAM_FEATURES, joint_state_dim, pad_team
@@ -45,6 +46,8 @@ __all__ = [
 WINDOW = 50
 """Episodes in the rolling means of the logged formation distances (as rolling_success)."""
 CriticKind = Literal["joint", "set"]
+TeamSize = Annotated[int, Ge(2)]
+"""A team of at least two robots."""
 
 
 def _paper_env() -> FormationConfig:
@@ -72,32 +75,32 @@ class MappoConfig:
     """The formation task; start spread and target distance are sampled per episode."""
     ppo: PPOConfig = field(default_factory=_paper_ppo)
     """PPO hyperparameters; total_steps counts rows (copies x agents x steps)."""
-    num_envs: int = 64
+    num_envs: Count = 64
     """Env copies stepped together during training (rows = num_envs x n_agents)."""
-    eval_episodes: int = 128
+    eval_episodes: Count = 128
     """Evaluation episodes (deterministic actions) for the final formation error."""
-    eval_seed: int = 20_250
+    eval_seed: NonNegativeInt = 20_250
     """Seed of the evaluation episodes' starts and targets."""
     critic: CriticKind = "set"
     """"set": the set critic of any team size, trained on every size in team_sizes.
     "joint": V over the joint state of env.n_agents robots, the paper's layout."""
-    team_sizes: tuple[int, ...] = (2, 3, 4, 6, 8, 12, 16)
+    team_sizes: tuple[TeamSize, ...] = (2, 3, 4, 6, 8, 12, 16)
     """"set" only: the team sizes trained together, num_envs // len(team_sizes) copies each
     (at least 1); 4 robots keep the paper's cross, other sizes a 1.5 m grid."""
-    neighbours: int = 3
+    neighbours: Count = 3
     """"set" only: nearest other robots in each actor's observation."""
-    set_hidden: int = 128
+    set_hidden: Count = 128
     """"set" only: width of the critic's per-robot network (the actor keeps ppo.hidden); it
     runs once per robot and state, so it sets the guide's cost
     (`benchmarks.performance.planning_scale`)."""
-    eval_team_sizes: tuple[int, ...] = (8, 16)
+    eval_team_sizes: tuple[TeamSize, ...] = (8, 16)
     """"set" only: team sizes evaluated besides the 4-robot cross (the scenarios' teams)."""
-    warmup_share: float = 0.75
+    warmup_share: OpenShare = 0.75
     """"set" only (the joint critic trains its one size throughout): share of ppo.total_steps
     trained first on warmup_team_sizes alone, the rest on team_sizes. Trained on every size
     from the start, the team holds its formation where it stands and never reaches its
     target (docs/decisions.md)."""
-    warmup_team_sizes: tuple[int, ...] = (4,)
+    warmup_team_sizes: tuple[TeamSize, ...] = (4,)
     """"set" only: the team sizes of the warm-up, num_envs // len(warmup_team_sizes) copies
     each."""
 

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
+from mrdiff.bounds import Count, NonNegativeInt
 from mrdiff.envs.maze_nav import MazeNavConfig, MazeNavVecEnv
 from mrdiff.maze import load_maze
 from mrdiff.rl.ppo import ActorCritic, LogFn, PPOConfig, RowStep, train_ppo
@@ -33,13 +34,14 @@ class MazePolicyConfig:
     profile."""
 
     env: MazeNavConfig = field(default_factory=MazeNavConfig)
+    """The maze-navigation task: the maze, the observation and the reward."""
     ppo: PPOConfig = field(default_factory=_paper_ppo)
     """PPO hyperparameters; total_steps counts env steps (copies x steps)."""
-    num_envs: int = 64
+    num_envs: Count = 64
     """Env copies stepped together during training."""
-    eval_pairs: int = 200
+    eval_pairs: Count = 200
     """Held-out start/goal pairs for the success rate."""
-    eval_seed: int = 20_240
+    eval_seed: NonNegativeInt = 20_240
     """Seed of the held-out pairs; their goals are drawn anywhere, not from the goal pool."""
 
     def __post_init__(self) -> None:

@@ -12,12 +12,13 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Protocol
+from typing import Annotated, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 
+from mrdiff.bounds import Count, Discount, Ge, Le, NonNegative, NonNegativeInt, Positive
 from mrdiff.critics.networks import mlp
 from mrdiff.numerics import torch_threads
 
@@ -40,24 +41,30 @@ LogFn = Callable[[int, dict], None]
 class PPOConfig:
     """PPO hyperparameters; defaults suit the maze car on 2 CPU cores."""
 
-    total_steps: int = 1_000_000
+    total_steps: Count = 1_000_000
     """Env rows stepped in all (copies x agents x steps)."""
-    num_steps: int = 64
+    num_steps: Count = 64
     """Steps per row between updates."""
-    learning_rate: float = 1e-3
+    learning_rate: Positive = 1e-3
     """Adam learning rate (annealed linearly to 0 when anneal_lr)."""
     anneal_lr: bool = True
     """Decay the learning rate linearly to 0 over training."""
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    update_epochs: int = 4
+    gamma: Discount = 0.99
+    """Discount of future rewards."""
+    gae_lambda: Discount = 0.95
+    """GAE's lambda: how far advantages look ahead."""
+    update_epochs: Count = 4
     """PPO epochs over each batch."""
-    num_minibatches: int = 4
-    clip_coef: float = 0.2
+    num_minibatches: Count = 4
+    """Minibatches each batch is split into per epoch."""
+    clip_coef: Positive = 0.2
     """PPO's epsilon: the ratio is clipped to [1 - eps, 1 + eps]."""
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
+    ent_coef: NonNegative = 0.0
+    """Weight of the entropy bonus in the loss."""
+    vf_coef: NonNegative = 0.5
+    """Weight of the value loss beside the policy loss."""
+    max_grad_norm: Positive = 0.5
+    """Gradients are clipped to this global norm."""
     clip_separately: bool = False
     """Clip the actor's and the critic's gradients to max_grad_norm each, not together: a
     critic whose returns are large (a 16-robot team's summed pair penalties) otherwise sets
@@ -67,13 +74,13 @@ class PPOConfig:
     norm_adv_per_group: bool = False
     """With norm_adv, normalise each group of rows on its own (an env's `row_groups`: the
     team size of each row), so that no group's spread of returns sets the others' scale."""
-    hidden: int = 128
+    hidden: Count = 128
     """Width of the two hidden layers of actor and critic."""
-    init_log_std: float = -0.5
+    init_log_std: Annotated[float, Ge(-10), Le(2)] = -0.5
     """Initial log standard deviation of the Gaussian policy."""
-    seed: int = 0
+    seed: NonNegativeInt = 0
     """Seed of the networks and the training episodes."""
-    torch_threads: int = 1
+    torch_threads: Count = 1
     """Threads for torch; the simulator's thread pool uses the cores meanwhile."""
 
     def __post_init__(self) -> None:

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import torch
 
+from mrdiff.bounds import Count, Ge, NonNegative, NonNegativeInt, Share
 from mrdiff.envs.maze_nav import MazeNavVecEnv
 from mrdiff.evaluation.validity import swept_clearance
 from mrdiff.maze import Maze, load_maze
@@ -55,21 +57,21 @@ HELD_STEP = 1e-3
 class TrajectoryConfig:
     """The trajectories stage."""
 
-    n_trajectories: int = 2_800
+    n_trajectories: Count = 2_800
     """Successful trajectories to keep (the paper's 2,800)."""
-    horizon: int = 176
+    horizon: Annotated[int, Ge(2)] = 176
     """States per trajectory, H."""
-    batch: int = 256
+    batch: Count = 256
     """Episodes rolled out together."""
-    corner_share: float = 0.25
+    corner_share: Share = 0.25
     """Share of episodes between the scenario's corner rooms (either direction), so that
     long lower-left <-> upper-right routes are well represented; the rest are drawn over
     the whole maze."""
     corners: tuple[tuple[float, float], tuple[float, float]] = ((-11.0, -11.0), (11.0, 11.0))
     """Centres of the two corner regions (m)."""
-    corner_radius: float = 2.5
+    corner_radius: NonNegative = 2.5
     """Starts and goals of corner episodes lie within this distance of a corner centre (m)."""
-    max_failure_share: float = 0.5
+    max_failure_share: Share = 0.5
     """Give up with an error once more than this share of at least 2 batches failed: the
     policy is not good enough to make the dataset."""
     stochastic: bool = True
@@ -78,7 +80,8 @@ class TrajectoryConfig:
     """Keep only episodes whose body clears every wall along every step, swept
     (`mrdiff.evaluation.validity`); False: every drivable one, some of which bring the body
     within its radius of a wall (docs/decisions.md, "Wall-safe single-robot plans")."""
-    seed: int = 0
+    seed: NonNegativeInt = 0
+    """Seed of the start/goal pairs and the actions."""
 
     @property
     def max_step(self) -> float:

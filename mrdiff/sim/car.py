@@ -8,6 +8,8 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from mrdiff.bounds import NonNegativeInt, Positive
+
 __all__ = ["CAR_XML", "CarGeometry", "SimConfig", "car_geometry", "action_to_ctrl", "ACTUATORS"]
 
 CAR_XML = resources.files("mrdiff") / "sim" / "assets" / "car.xml"
@@ -23,13 +25,13 @@ ROBOT_RADIUS = 0.254
 class SimConfig:
     """Physics and control timing shared by every world."""
 
-    timestep: float = 0.02
+    timestep: Positive = 0.02
     """MuJoCo step (s). 0.02 s keeps the 0.254 m bumper from tunnelling a 0.4 m wall at 3 m/s."""
-    control_period: float = 0.14
+    control_period: Positive = 0.14
     """Seconds between actions. At the car's 3 m/s top speed the paper maze's lower-left to
     upper-right route (about 36 m) takes about 85 steps, and a realistic 2.2 m/s average
     about 115: well inside the horizon H = 176."""
-    nthread: int = 0
+    nthread: NonNegativeInt = 0
     """Threads of the batched simulator (0: every CPU)."""
 
     def __post_init__(self) -> None:

@@ -19,9 +19,11 @@ the look-ahead point stays ahead of a car that arrives.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
+from mrdiff.bounds import Ge, NonNegative, Positive
 from mrdiff.sim.car import CarGeometry
 
 __all__ = ["FollowerConfig", "PurePursuit", "plan_headings"]
@@ -33,15 +35,15 @@ _EXTENSION_STEP = 0.1  # m between the points of the straight extension past the
 class FollowerConfig:
     """Gains of the pure-pursuit follower."""
 
-    lookahead_min: float = 0.6
+    lookahead_min: Positive = 0.6
     """Shortest look-ahead distance (m); about two car lengths keeps 7 Hz steering calm."""
-    lookahead_time: float = 0.25
+    lookahead_time: NonNegative = 0.25
     """Look-ahead distance grows by the plan's speed times this (s)."""
-    speed_gain: float = 2.0
+    speed_gain: NonNegative = 2.0
     """Wheel speed added per metre the car is behind the plan's timing (1/s)."""
-    window: int = 40
+    window: Annotated[int, Ge(2)] = 40
     """Plan states searched ahead of the current one for the nearest and look-ahead points."""
-    start_heading_distance: float = 0.0
+    start_heading_distance: NonNegative = 0.0
     """The car starts facing the first plan state at least this far (m) from its start; 0:
     the direction of the plan's first move, which a sampled plan's first millimetres can
     point away from its route (docs/decisions.md, "Wall-safe single-robot plans")."""

@@ -1,11 +1,9 @@
 """Stage 7: the MAPPO critic of the open-space formation task (the coordination value)."""
 
-import dataclasses
-from typing import ClassVar, get_args
+from typing import ClassVar
 
 import dagster as dg
 import numpy as np
-import pydantic
 from pydantic import Field
 
 from mrdiff.critics.joint import (
@@ -16,8 +14,8 @@ from mrdiff.critics.joint import (
 )
 from mrdiff.plots.charts import plot_robot_curves
 from mrdiff.plots.maps import plot_value_field
-from mrdiff.rl.mappo import CriticKind, MappoConfig, train_mappo
-from pipeline.defaults import library_field
+from mrdiff.rl.mappo import MappoConfig, train_mappo
+from pipeline.defaults import library_config
 from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.tracking import MlflowTracking
@@ -25,103 +23,14 @@ from pipeline.tracking import MlflowTracking
 GROUP = "coordination"
 
 
-class MappoCriticConfig(EdgeConfig):
+class MappoCriticConfig(
+    library_config(MappoConfig, exclude=["ppo.torch_threads", "env.neighbours"], base=EdgeConfig)
+):
     """mappo_critic: MAPPO in open space, 4 robots (joint critic) or teams of every size in
-    team_sizes (set critic); defaults are the paper profile."""
+    team_sizes (set critic); every field and default is MappoConfig's (`env`: the formation
+    task, `ppo`: PPO's settings; the set critic's width of view is `neighbours`)."""
 
     OP: ClassVar[str] = "mappo_critic"
-
-    # Defaults and descriptions are MappoConfig's (pipeline/defaults.py).
-    total_steps: int = library_field(MappoConfig, "ppo.total_steps", ge=1)
-    num_envs: int = library_field(MappoConfig, "num_envs", ge=1)
-    num_steps: int = library_field(MappoConfig, "ppo.num_steps", ge=1)
-    update_epochs: int = library_field(MappoConfig, "ppo.update_epochs", ge=1)
-    learning_rate: float = library_field(MappoConfig, "ppo.learning_rate", gt=0)
-    hidden: int = library_field(MappoConfig, "ppo.hidden", ge=1)
-    clip_separately: bool = library_field(MappoConfig, "ppo.clip_separately")
-    norm_adv_per_group: bool = library_field(MappoConfig, "ppo.norm_adv_per_group")
-    target_distance_min: float = library_field(
-        MappoConfig,
-        "env.target_distance.0",
-        ge=0,
-        description="Shortest start-to-target distance (m).",
-    )
-    target_distance_max: float = library_field(
-        MappoConfig,
-        "env.target_distance.1",
-        ge=0,
-        description="Longest start-to-target distance (m); the maze scenario needs ~31.",
-    )
-    spawn_spread_min: float = library_field(
-        MappoConfig,
-        "env.spawn_spread.0",
-        ge=0,
-        description="Smallest start spread (x formation offsets): 0 is a crowd.",
-    )
-    spawn_spread_max: float = library_field(
-        MappoConfig, "env.spawn_spread.1", ge=0, description="Largest start spread (x offsets)."
-    )
-    proximity_radius: float = library_field(MappoConfig, "env.proximity_radius", ge=0)
-    max_steps: int = library_field(MappoConfig, "env.max_steps", ge=1)
-    seed: int = library_field(MappoConfig, "ppo.seed", ge=0)
-    eval_episodes: int = library_field(MappoConfig, "eval_episodes", ge=1)
-    eval_seed: int = library_field(MappoConfig, "eval_seed", ge=0)
-    critic: str = library_field(MappoConfig, "critic")
-    team_sizes: list[int] = library_field(MappoConfig, "team_sizes", min_length=1)
-    neighbours: int = library_field(MappoConfig, "neighbours", ge=1)
-    set_hidden: int = library_field(MappoConfig, "set_hidden", ge=1)
-    eval_team_sizes: list[int] = library_field(MappoConfig, "eval_team_sizes")
-    warmup_share: float = library_field(MappoConfig, "warmup_share", ge=0, lt=1)
-    warmup_team_sizes: list[int] = library_field(MappoConfig, "warmup_team_sizes", min_length=1)
-
-    @pydantic.field_validator("critic")
-    @classmethod
-    def _known_critic(cls, critic: str) -> str:
-        if critic not in get_args(CriticKind):
-            raise ValueError(f"unknown critic {critic!r}; accepted: {list(get_args(CriticKind))}")
-        return critic
-
-    @pydantic.field_validator("team_sizes", "eval_team_sizes", "warmup_team_sizes")
-    @classmethod
-    def _team_sizes(cls, sizes: list[int]) -> list[int]:
-        small = [n for n in sizes if n < 2]
-        if small:
-            raise ValueError(f"team sizes {small} are below 2 robots; every size must be >= 2")
-        return sizes
-
-    def to_library(self) -> MappoConfig:
-        # Fields not exposed here (reward weights, PPO's other knobs) keep MappoConfig's.
-        default = MappoConfig()
-        return MappoConfig(
-            env=dataclasses.replace(
-                default.env,
-                target_distance=(self.target_distance_min, self.target_distance_max),
-                spawn_spread=(self.spawn_spread_min, self.spawn_spread_max),
-                max_steps=self.max_steps,
-                proximity_radius=self.proximity_radius,
-            ),
-            ppo=dataclasses.replace(
-                default.ppo,
-                total_steps=self.total_steps,
-                num_steps=self.num_steps,
-                update_epochs=self.update_epochs,
-                learning_rate=self.learning_rate,
-                hidden=self.hidden,
-                clip_separately=self.clip_separately,
-                norm_adv_per_group=self.norm_adv_per_group,
-                seed=self.seed,
-            ),
-            num_envs=self.num_envs,
-            eval_episodes=self.eval_episodes,
-            eval_seed=self.eval_seed,
-            critic=self.critic,
-            team_sizes=tuple(self.team_sizes),
-            neighbours=self.neighbours,
-            set_hidden=self.set_hidden,
-            eval_team_sizes=tuple(self.eval_team_sizes),
-            warmup_share=self.warmup_share,
-            warmup_team_sizes=tuple(self.warmup_team_sizes),
-        )
 
 
 def _gradient_figure(stored: dict):

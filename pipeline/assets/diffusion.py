@@ -1,9 +1,8 @@
 """Stage 3: the trajectory diffusion model trained on the trajectories asset."""
 
-from typing import Annotated, ClassVar, Literal
+from typing import ClassVar
 
 import dagster as dg
-from annotated_types import Ge
 from pydantic import Field
 
 from mrdiff.diffusion.model import DiffusionConfig, from_checkpoint
@@ -20,76 +19,30 @@ from mrdiff.plots.charts import plot_curve
 from mrdiff.plots.maps import plot_plans
 from mrdiff.sim.limits import car_dynamics
 from pipeline.assets.single_agent import trajectories
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config
 from pipeline.edge import EdgeConfig, field_error, maze_file_digest, upstream_metadata
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
 from pipeline.tracking import MlflowTracking
 
 
-class DiffusionStageConfig(EdgeConfig):
-    """diffusion_checkpoint: the Temporal U-Net DDPM; defaults are the paper profile."""
+class DiffusionStageConfig(
+    library_config(DiffusionConfig, exclude=["torch_threads"], base=EdgeConfig)
+):
+    """diffusion_checkpoint: the Temporal U-Net DDPM; every field and default but the
+    held-out evaluation's is DiffusionConfig's."""
 
     OP: ClassVar[str] = "diffusion_checkpoint"
 
-    # Defaults and descriptions are DiffusionConfig's (pipeline/defaults.py); the held-out
-    # evaluation below is this stage's own.
-    n_steps: int = library_field(DiffusionConfig, "n_steps", ge=1)
-    schedule: Literal["linear", "cosine"] = library_field(
-        DiffusionConfig, "schedule", description="Noise schedule."
-    )
-    prediction: Literal["sample", "epsilon", "v"] = library_field(DiffusionConfig, "prediction")
-    knots: int = library_field(DiffusionConfig, "knots", ge=0)
-    end_weight: float = library_field(DiffusionConfig, "end_weight", gt=0)
-    arrive_at_rest: bool = library_field(DiffusionConfig, "arrive_at_rest")
-    line_residual: bool = library_field(DiffusionConfig, "line_residual")
-    smoothing: float = library_field(DiffusionConfig, "smoothing", ge=0)
-    dim: int = library_field(DiffusionConfig, "dim", ge=1)
-    dim_mults: list[Annotated[int, Ge(1)]] = library_field(
-        DiffusionConfig, "dim_mults", min_length=1
-    )
-    epochs: int = library_field(DiffusionConfig, "epochs", ge=1)
-    batch_size: int = library_field(
-        DiffusionConfig, "batch_size", ge=1, description="Trajectories per step."
-    )
-    learning_rate: float = library_field(
-        DiffusionConfig, "learning_rate", gt=0, description="Adam learning rate."
-    )
-    ema_decay: float = library_field(DiffusionConfig, "ema_decay", ge=0, lt=1)
-    seed: int = library_field(
-        DiffusionConfig, "seed", ge=0, description="Seed of initialisation and batches."
-    )
     maze: str = Field("paper", description="Maze of the held-out evaluation pairs.")
     eval_pairs: int = Field(
-        400,
-        ge=1,
-        description="Held-out start/goal pairs for the quality check (enough to show rare "
-        "jumps; docs/decisions.md, 'Diffusion').",
+        400, ge=1, description="Held-out start/goal pairs for the quality check."
     )
     eval_seed: int = Field(
         20_261_218,
         ge=0,
         description="Seed of the held-out pairs and their noise; no setting was tuned on it.",
     )
-
-    def to_library(self) -> DiffusionConfig:
-        return DiffusionConfig(
-            n_steps=self.n_steps,
-            schedule=self.schedule,
-            prediction=self.prediction,
-            knots=self.knots,
-            end_weight=self.end_weight,
-            arrive_at_rest=self.arrive_at_rest,
-            line_residual=self.line_residual,
-            smoothing=self.smoothing,
-            dim=self.dim,
-            dim_mults=tuple(self.dim_mults),
-            epochs=self.epochs,
-            batch_size=self.batch_size,
-            learning_rate=self.learning_rate,
-            ema_decay=self.ema_decay,
-            seed=self.seed,
-        )
 
 
 @dg.asset(
@@ -156,43 +109,8 @@ def diffusion_checkpoint(
     return materialize(context, mlflow, config=params, compute=compute)
 
 
-def _zero_is_none(name: str, description: str):
-    """A WallSafetyConfig field whose None (off) is 0 in Dagster's config."""
-    return library_field(
-        WallSafetyConfig, name, encode=lambda value: value or 0.0, ge=0, description=description
-    )
-
-
-class WallSafetyFields(dg.Config):
-    """The wall levers of the single-robot sampler (`WallSafetyConfig`; 0 / 1: off)."""
-
-    clearance_scale: float = library_field(WallSafetyConfig, "clearance_scale", ge=0)
-    clearance_margin: float = library_field(WallSafetyConfig, "clearance_margin", gt=0)
-    clearance_cap: float = _zero_is_none(
-        "clearance_cap", "Cap of each state's wall shortfall, in margins; 0: uncapped."
-    )
-    window: float = library_field(WallSafetyConfig, "window", ge=0, le=1)
-    smooth_shift: bool = library_field(WallSafetyConfig, "smooth_shift")
-    projection_window: float = library_field(WallSafetyConfig, "projection_window", ge=0, le=1)
-    max_gradient: float = _zero_is_none(
-        "max_gradient", "Clip each state's shift to this norm (normalised); 0: off."
-    )
-    candidates: int = library_field(WallSafetyConfig, "candidates", ge=1)
-    attempts: int = library_field(WallSafetyConfig, "attempts", ge=1)
-    max_route_ratio: float = _zero_is_none(
-        "max_route_ratio",
-        "A plan longer than this times the body's shortest route is sampled again; 0: no bound.",
-    )
-
-    def to_library(self) -> WallSafetyConfig:
-        return WallSafetyConfig(
-            **{
-                **self.model_dump(),
-                "clearance_cap": self.clearance_cap or None,
-                "max_gradient": self.max_gradient or None,
-                "max_route_ratio": self.max_route_ratio or None,
-            }
-        )
+WallSafetyFields = library_config(WallSafetyConfig, name="WallSafetyFields")
+"""The wall levers of the single-robot sampler, as `WallSafetyConfig` takes them."""
 
 
 class DiffusionCheckConfig(EdgeConfig):

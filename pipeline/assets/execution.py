@@ -24,10 +24,8 @@ from mrdiff.evaluation.reports import execution_summary_markdown, execution_summ
 from mrdiff.maze import load_maze
 from mrdiff.planning.methods import BEST_METHOD
 from mrdiff.plots.runs import execution_gif, plot_planned_executed, plot_planned_vs_executed
-from mrdiff.sim.car import SimConfig
-from mrdiff.sim.follow import FollowerConfig
 from pipeline.assets.planning import guided_plans, metric_table
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config
 from pipeline.edge import EdgeConfig
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -36,19 +34,12 @@ from pipeline.tracking import MlflowTracking
 GROUP = "execution"
 
 
-class ExecutedPlansConfig(EdgeConfig):
-    """executed_plans: the pure-pursuit follower's gains and what counts as arrived."""
+class ExecutedPlansConfig(library_config(ExecutionConfig, base=EdgeConfig)):
+    """executed_plans: the cars that drive the plans; every field and default but the GIF's
+    is ExecutionConfig's (`follower`: the pure-pursuit gains, `sim`: MuJoCo's timing)."""
 
     OP: ClassVar[str] = "executed_plans"
 
-    # Defaults and descriptions are ExecutionConfig's (pipeline/defaults.py).
-    lookahead_min: float = library_field(ExecutionConfig, "follower.lookahead_min", gt=0)
-    lookahead_time: float = library_field(ExecutionConfig, "follower.lookahead_time", ge=0)
-    speed_gain: float = library_field(ExecutionConfig, "follower.speed_gain", ge=0)
-    search_window: int = library_field(ExecutionConfig, "follower.window", ge=2)
-    goal_radius: float = library_field(ExecutionConfig, "goal_radius", gt=0)
-    flip_up_z: float = library_field(ExecutionConfig, "flip_up_z", ge=-1, le=1)
-    nthread: int = library_field(ExecutionConfig, "sim.nthread", ge=0)
     gif_stride: int = Field(2, ge=1, description="One GIF frame every this many plan states.")
     gif_scenario: str = Field(
         "team16", description="Scenario of the GIF's joint run (the first one if it has none)."
@@ -57,19 +48,6 @@ class ExecutedPlansConfig(EdgeConfig):
         BEST_METHOD,
         description="Method of the GIF's joint run (the first one if the scenario has none).",
     )
-
-    def to_library(self) -> ExecutionConfig:
-        return ExecutionConfig(
-            follower=FollowerConfig(
-                lookahead_min=self.lookahead_min,
-                lookahead_time=self.lookahead_time,
-                speed_gain=self.speed_gain,
-                window=self.search_window,
-            ),
-            sim=SimConfig(nthread=self.nthread),
-            goal_radius=self.goal_radius,
-            flip_up_z=self.flip_up_z,
-        )
 
 
 def _joint(executed: pd.DataFrame, scenario: str, method: str, repeat: int):

@@ -7,7 +7,6 @@ import numpy as np
 import pydantic
 from pydantic import Field
 
-from mrdiff.coordination.retiming import RetimingConfig
 from mrdiff.critics.joint import critic_from_state
 from mrdiff.diffusion.model import from_checkpoint
 from mrdiff.evaluation.metrics import RHO_AGENT
@@ -20,7 +19,6 @@ from mrdiff.evaluation.plans import (
 )
 from mrdiff.evaluation.reports import metric_summary_markdown, metric_summary_numbers
 from mrdiff.evaluation.success import FAILURE_REASONS
-from mrdiff.guidance import GuidanceConfig
 from mrdiff.planning.methods import BEST_METHOD, METHODS, PlanningConfig
 from mrdiff.planning.planner import plan_scenarios
 from mrdiff.plots.charts import plot_nearest_neighbour, plot_rates, plot_success_by_team
@@ -28,13 +26,12 @@ from mrdiff.plots.maps import plot_joint_plans
 from mrdiff.scenarios.scenario import ScenarioError
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config
 from pipeline.edge import (
     ConfigFieldError,
     EdgeConfig,
     checked_scenarios,
     known_methods,
-    known_space,
     maze_digest,
 )
 from pipeline.stage import StageResult, materialize
@@ -44,8 +41,15 @@ from pipeline.tracking import MlflowTracking
 GROUP = "planning"
 
 
-class GuidedPlansConfig(EdgeConfig):
-    """guided_plans: baseline and value-guided plans; guidance chosen on the `ring` scenario."""
+# The criterion and the car's measured limits are the strict criterion's, one for every stage;
+# the re-timing kind is each method's own.
+NOT_KNOBS = ["criterion", "retiming.kind", "retiming.limits", "torch_threads"]
+
+
+class GuidedPlansConfig(library_config(PlanningConfig, exclude=NOT_KNOBS, base=EdgeConfig)):
+    """guided_plans: baseline and value-guided plans of the scenarios; every field and default
+    but `scenarios` is PlanningConfig's (`guidance`: the guide terms, `retiming`: the
+    re-timing of the re-timed methods)."""
 
     OP: ClassVar[str] = "guided_plans"
 
@@ -55,93 +59,6 @@ class GuidedPlansConfig(EdgeConfig):
         description="Shipped scenario names or paths of scenario YAML files; teams other "
         "than 4 robots need mappo_critic's `critic: set`.",
     )
-    # Defaults and descriptions are PlanningConfig's (pipeline/defaults.py).
-    methods: list[str] = library_field(
-        PlanningConfig, "methods", min_length=1, description=f"Planners to run, of {METHODS}."
-    )
-    repeats: int = library_field(PlanningConfig, "repeats", ge=1)
-    success_repeats: int = library_field(PlanningConfig, "success_repeats", ge=1)
-    success_methods: list[str] = library_field(PlanningConfig, "success_methods")
-    attempts: int = library_field(PlanningConfig, "attempts", ge=1)
-    retried_methods: list[str] = library_field(PlanningConfig, "retried_methods")
-    guidance_scale: float = library_field(PlanningConfig, "guidance.scale", ge=0)
-    guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
-    max_gradient: float = library_field(
-        PlanningConfig,
-        "guidance.max_gradient",
-        encode=lambda clip: clip or 0.0,
-        ge=0,
-        description="Clip each state's guide term to this norm (normalised); 0: off.",
-    )
-    guidance_space: str = library_field(PlanningConfig, "guidance.space")
-    ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
-    clearance_scale: float = library_field(PlanningConfig, "guidance.clearance_scale", ge=0)
-    clearance_margin: float = library_field(PlanningConfig, "guidance.clearance_margin", gt=0)
-    separation_scale: float = library_field(PlanningConfig, "guidance.separation_scale", ge=0)
-    separation_margin: float = library_field(PlanningConfig, "guidance.separation_margin", gt=0)
-    separation_clearance_scale: float = library_field(
-        PlanningConfig, "separation_clearance_scale", ge=0
-    )
-    place_scale: float = library_field(PlanningConfig, "guidance.place_scale", ge=0)
-    place_margin: float = library_field(PlanningConfig, "guidance.place_margin", gt=0)
-    retiming_separation: float = library_field(PlanningConfig, "retiming.separation", gt=0)
-    retiming_margin: float = library_field(PlanningConfig, "retiming.margin", ge=0)
-    retiming_max_step: float = library_field(PlanningConfig, "retiming.max_step", gt=0)
-    retiming_max_speedup: float = library_field(PlanningConfig, "retiming.max_speedup", gt=0)
-    retiming_restarts: int = library_field(PlanningConfig, "retiming.restarts", ge=0)
-    sampling_steps: int = library_field(
-        PlanningConfig,
-        "sampling_steps",
-        encode=lambda steps: steps or 0,
-        ge=0,
-        description="DDPM steps a plan takes, evenly spaced over the model's n_steps; 0: all.",
-    )
-    seed: int = library_field(
-        PlanningConfig, "seed", ge=0, description="Seed of the shared initial and step noise."
-    )
-
-    @pydantic.field_validator("methods", "success_methods", "retried_methods")
-    @classmethod
-    def _known_methods(cls, methods: list[str]) -> list[str]:
-        return known_methods(methods)
-
-    @pydantic.field_validator("guidance_space")
-    @classmethod
-    def _known_space(cls, space: str) -> str:
-        return known_space(space)
-
-    def to_library(self) -> PlanningConfig:
-        return PlanningConfig(
-            methods=tuple(self.methods),
-            repeats=self.repeats,
-            success_repeats=self.success_repeats,
-            success_methods=tuple(self.success_methods),
-            attempts=self.attempts,
-            retried_methods=tuple(self.retried_methods),
-            guidance=GuidanceConfig(
-                scale=self.guidance_scale,
-                window=self.guidance_window,
-                max_gradient=self.max_gradient or None,
-                space=self.guidance_space,
-                ascent_steps=self.ascent_steps,
-                clearance_scale=self.clearance_scale,
-                clearance_margin=self.clearance_margin,
-                separation_scale=self.separation_scale,
-                separation_margin=self.separation_margin,
-                place_scale=self.place_scale,
-                place_margin=self.place_margin,
-            ),
-            separation_clearance_scale=self.separation_clearance_scale,
-            retiming=RetimingConfig(
-                separation=self.retiming_separation,
-                margin=self.retiming_margin,
-                max_step=self.retiming_max_step,
-                max_speedup=self.retiming_max_speedup,
-                restarts=self.retiming_restarts,
-            ),
-            sampling_steps=self.sampling_steps or None,
-            seed=self.seed,
-        )
 
 
 @dg.asset(

@@ -8,6 +8,7 @@ join the main location's `--select '*'`, so they live in their own location
 (`pipeline.problem_sets`).
 """
 
+import dataclasses
 from pathlib import Path
 from typing import ClassVar
 
@@ -29,7 +30,7 @@ from mrdiff.evaluation.reports import problem_summary_markdown, problem_summary_
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config, library_field
 from pipeline.edge import EdgeConfig, maze_digest
 from pipeline.stage import StageResult, materialize
 from pipeline.storage import load_upstream
@@ -45,27 +46,39 @@ PROBLEM_SETS = dg.StaticPartitionsDefinition(list(SETS))
 UPSTREAM = [dg.AssetSpec("diffusion_checkpoint")]
 
 
+# One criterion judges both planners (its time limit is this stage's); the car's measured
+# limits and each timing's kind are the planners' own.
+PLANNER_CONSTANTS = ["criterion", "retiming.kind", "retiming.limits"]
+ModelPlannerFields = library_config(
+    ModelPlannerConfig, exclude=PLANNER_CONSTANTS, name="ModelPlannerFields"
+)
+GridPlannerFields = library_config(
+    GridPlannerConfig, exclude=PLANNER_CONSTANTS, name="GridPlannerFields"
+)
+
+
 class ProblemPlansConfig(EdgeConfig):
     OP: ClassVar[str] = "problem_plans"
 
     count: int = Field(
         0, ge=0, description="Plan the first COUNT problems of the set (0: all of them)."
     )
-    # Defaults and descriptions are the planners' configs' (pipeline/defaults.py).
     time_limit: float = library_field(SuccessCriterion, "time_limit", gt=0)
-    rounds: int = library_field(ModelPlannerConfig, "rounds", ge=1)
-    sampling_steps: int | None = library_field(ModelPlannerConfig, "sampling_steps", ge=1)
-    separation_scale: float = library_field(ModelPlannerConfig, "separation_scale", ge=0)
-    separation_margin: float = library_field(ModelPlannerConfig, "separation_margin", gt=0)
-    lane_offset: float = library_field(ModelPlannerConfig, "lane_offset", ge=0)
+    model: ModelPlannerFields = Field(
+        default_factory=ModelPlannerFields,
+        description="Our planner over the diffusion model (`ModelPlannerConfig`).",
+    )
+    grid: GridPlannerFields = Field(
+        default_factory=GridPlannerFields,
+        description="The classical planner on an occupancy grid (`GridPlannerConfig`).",
+    )
     horizon: int = Field(
         0,
         ge=0,
         description="States of both planners' joint plans (0: the diffusion model's horizon); "
         "a longer one leaves the robots time to wait for each other.",
     )
-    grid_solver: str = library_field(GridPlannerConfig, "solver")
-    seed: int = Field(0, description="Seed of the model planner's noise.")
+    seed: int = Field(0, ge=0, description="Seed of the model planner's noise.")
 
 
 @dg.asset(
@@ -86,17 +99,10 @@ def problem_plans(
     problems = problem_set(problem_config, maze)[: config.count or None]
     criterion = config.library(lambda: SuccessCriterion(time_limit=config.time_limit))
     model_config = config.library(
-        lambda: ModelPlannerConfig(
-            rounds=config.rounds,
-            sampling_steps=config.sampling_steps,
-            separation_scale=config.separation_scale,
-            separation_margin=config.separation_margin,
-            lane_offset=config.lane_offset,
-            criterion=criterion,
-        )
+        lambda: dataclasses.replace(config.model.to_library(), criterion=criterion)
     )
     grid_config = config.library(
-        lambda: GridPlannerConfig(solver=config.grid_solver, criterion=criterion)
+        lambda: dataclasses.replace(config.grid.to_library(), criterion=criterion)
     )
 
     def compute(log):

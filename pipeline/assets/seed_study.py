@@ -55,9 +55,16 @@ def _seed(context: dg.AssetExecutionContext) -> int:
     return int(key)
 
 
-def _with_seed(config, seed: int):
-    """The stage's config with its training seed replaced (validated like any config)."""
-    return type(config)(**{**config.model_dump(), "seed": seed})
+def _with_seed(config, seed: int, field: str = "seed"):
+    """The stage's config with its training seed (the dotted ``field``) replaced, validated
+    like any config."""
+    values = config.model_dump()
+    *parents, name = field.split(".")
+    inner = values
+    for parent in parents:
+        inner = inner[parent]
+    inner[name] = seed
+    return type(config)(**values)
 
 
 def _seeded_asset(stage: dg.AssetsDefinition, **kwargs):
@@ -96,7 +103,7 @@ def seed_diffusion_checkpoint(
 def seed_mappo_critic(
     context: dg.AssetExecutionContext, config: MappoCriticConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    seeded = _with_seed(config, _seed(context))
+    seeded = _with_seed(config, _seed(context), "ppo.seed")
     return _body(mappo_critic)(context, config=seeded, mlflow=mlflow)
 
 

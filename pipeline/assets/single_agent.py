@@ -6,19 +6,17 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
-from mrdiff.envs.maze_nav import MazeNavConfig
 from mrdiff.maze import load_maze
 from mrdiff.plots.charts import plot_curve, plot_histogram
 from mrdiff.plots.maps import plot_coverage
 from mrdiff.rl.maze_policy import MazePolicyConfig, config_from_dict, train_maze_policy
-from mrdiff.rl.ppo import PPOConfig
 from mrdiff.rl.trajectories import (
     TrajectoryConfig,
     arrival_steps,
     collect_trajectories,
     trajectory_problems,
 )
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config
 from pipeline.edge import EdgeConfig, maze_file_digest
 from pipeline.stage import StageResult, config_dict, materialize
 from pipeline.storage import load_upstream
@@ -27,36 +25,13 @@ from pipeline.tracking import MlflowTracking
 GROUP = "single_agent"
 
 
-class PolicyConfig(EdgeConfig):
-    """single_agent_policy: PPO in the maze; defaults are the paper profile."""
+class PolicyConfig(
+    library_config(MazePolicyConfig, exclude=["ppo.torch_threads"], base=EdgeConfig)
+):
+    """single_agent_policy: PPO in the maze; every field and default is MazePolicyConfig's
+    (`env`: the task and its maze, `ppo`: PPO's settings)."""
 
     OP: ClassVar[str] = "single_agent_policy"
-
-    # Defaults and descriptions are MazePolicyConfig's (pipeline/defaults.py).
-    maze: str = library_field(MazePolicyConfig, "env.maze")
-    total_steps: int = library_field(MazePolicyConfig, "ppo.total_steps", ge=1)
-    num_envs: int = library_field(MazePolicyConfig, "num_envs", ge=1)
-    num_steps: int = library_field(MazePolicyConfig, "ppo.num_steps", ge=1)
-    learning_rate: float = library_field(MazePolicyConfig, "ppo.learning_rate", gt=0)
-    hidden: int = library_field(MazePolicyConfig, "ppo.hidden", ge=1)
-    seed: int = library_field(MazePolicyConfig, "ppo.seed", ge=0)
-    eval_pairs: int = library_field(MazePolicyConfig, "eval_pairs", ge=1)
-    eval_seed: int = library_field(MazePolicyConfig, "eval_seed", ge=0)
-
-    def to_library(self) -> MazePolicyConfig:
-        return MazePolicyConfig(
-            env=MazeNavConfig(maze=self.maze),
-            ppo=PPOConfig(
-                total_steps=self.total_steps,
-                num_steps=self.num_steps,
-                learning_rate=self.learning_rate,
-                hidden=self.hidden,
-                seed=self.seed,
-            ),
-            num_envs=self.num_envs,
-            eval_pairs=self.eval_pairs,
-            eval_seed=self.eval_seed,
-        )
 
 
 @dg.asset(
@@ -70,10 +45,10 @@ class PolicyConfig(EdgeConfig):
 def single_agent_policy(
     context: dg.AssetExecutionContext, config: PolicyConfig, mlflow: MlflowTracking
 ) -> dg.Output:
-    maze = config.checked_maze("maze")  # an unknown name or a missing file fails here
+    maze = config.checked_maze("env.maze")  # an unknown name or a missing file fails here
     library_config = config.library(config.to_library)
     # An edited maze file retrains: its geometry is part of the cache key.
-    params = {**config_dict(library_config), **maze_file_digest("maze", config.maze, maze)}
+    params = {**config_dict(library_config), **maze_file_digest("maze", config.env.maze, maze)}
 
     def compute(log):
         stored = train_maze_policy(library_config, log)
@@ -100,37 +75,10 @@ def single_agent_policy(
     return materialize(context, mlflow, config=params, compute=compute)
 
 
-class TrajectoriesConfig(EdgeConfig):
-    """trajectories: rollouts of the policy; defaults are the paper profile."""
+class TrajectoriesConfig(library_config(TrajectoryConfig, base=EdgeConfig)):
+    """trajectories: rollouts of the policy; every field and default is TrajectoryConfig's."""
 
     OP: ClassVar[str] = "trajectories"
-
-    # Defaults and descriptions are TrajectoryConfig's (pipeline/defaults.py).
-    n_trajectories: int = library_field(TrajectoryConfig, "n_trajectories", ge=1)
-    horizon: int = library_field(TrajectoryConfig, "horizon", ge=2)
-    batch: int = library_field(TrajectoryConfig, "batch", ge=1)
-    corner_share: float = library_field(TrajectoryConfig, "corner_share", ge=0, le=1)
-    stochastic: bool = library_field(TrajectoryConfig, "stochastic")
-    wall_safe_only: bool = library_field(TrajectoryConfig, "wall_safe_only")
-    max_failure_share: float = library_field(TrajectoryConfig, "max_failure_share", ge=0, le=1)
-    seed: int = library_field(
-        TrajectoryConfig,
-        "seed",
-        ge=0,
-        description="Seed of the start/goal pairs and the actions.",
-    )
-
-    def to_library(self) -> TrajectoryConfig:
-        return TrajectoryConfig(
-            n_trajectories=self.n_trajectories,
-            horizon=self.horizon,
-            batch=self.batch,
-            corner_share=self.corner_share,
-            stochastic=self.stochastic,
-            wall_safe_only=self.wall_safe_only,
-            max_failure_share=self.max_failure_share,
-            seed=self.seed,
-        )
 
 
 @dg.asset(

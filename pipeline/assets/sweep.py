@@ -14,7 +14,6 @@ from typing import ClassVar
 
 import dagster as dg
 import pandas as pd
-import pydantic
 from pydantic import Field
 
 from mrdiff.critics.joint import critic_from_state
@@ -27,13 +26,12 @@ from mrdiff.planning.methods import PlanningConfig
 from mrdiff.planning.planner import plan_scenarios
 from mrdiff.plots.charts import plot_sweep
 from mrdiff.scenarios.scenario import TEST_SCENARIOS, ScenarioError
-from pipeline.defaults import library_field
+from pipeline.defaults import library_config, library_field
 from pipeline.edge import (
     ConfigFieldError,
     EdgeConfig,
     checked_scenarios,
     field_error,
-    known_space,
     maze_digest,
 )
 from pipeline.stage import StageResult, materialize
@@ -52,6 +50,10 @@ LAMBDAS = dg.StaticPartitionsDefinition(
 UPSTREAM = [dg.AssetSpec("diffusion_checkpoint"), dg.AssetSpec("mappo_critic")]
 
 
+SweepGuidance = library_config(GuidanceConfig, exclude=["scale"], name="SweepGuidance")
+"""The guide of the sweep: GuidanceConfig's fields but the scale."""
+
+
 class LambdaSweepConfig(EdgeConfig):
     """lambda_sweep: settings shared by every lambda partition."""
 
@@ -63,25 +65,13 @@ class LambdaSweepConfig(EdgeConfig):
         description="Validation scenarios (names or YAML paths), never a test scenario "
         "(paper, team8, team16); lambda is chosen over all of them, every team size at once.",
     )
-    # Shared with guided_plans: PlanningConfig's defaults (pipeline/defaults.py).
-    repeats: int = library_field(PlanningConfig, "repeats", ge=1)
-    guidance_window: float = library_field(PlanningConfig, "guidance.window", ge=0, le=1)
-    max_gradient: float = library_field(
-        PlanningConfig,
-        "guidance.max_gradient",
-        encode=lambda clip: clip or 0.0,
-        ge=0,
-        description="Clip each state's guide term to this norm; 0: off.",
+    guidance: SweepGuidance = Field(
+        default_factory=SweepGuidance,
+        description="The value guide's settings but its scale lambda, which is the "
+        "partition's (`GuidanceConfig`; its other guide terms are off by default).",
     )
-    guidance_space: str = library_field(PlanningConfig, "guidance.space")
-    ascent_steps: int = library_field(PlanningConfig, "guidance.ascent_steps", ge=1)
+    repeats: int = library_field(PlanningConfig, "repeats", ge=1)
     seed: int = Field(1, ge=0, description="Seed of the shared noise (the same for every lambda).")
-
-    @pydantic.field_validator("guidance_space")
-    @classmethod
-    def _known_space(cls, space: str) -> str:
-        return known_space(space)
-
     torch_threads: int = Field(
         1,
         ge=1,
@@ -116,13 +106,7 @@ def lambda_sweep(
         lambda: PlanningConfig(
             methods=("guided",),
             repeats=config.repeats,
-            guidance=GuidanceConfig(
-                scale=scale,
-                window=config.guidance_window,
-                max_gradient=config.max_gradient or None,
-                space=config.guidance_space,
-                ascent_steps=config.ascent_steps,
-            ),
+            guidance=dataclasses.replace(config.guidance.to_library(), scale=scale),
             seed=config.seed,
             torch_threads=config.torch_threads,
         )
