@@ -18,7 +18,7 @@ import pydantic
 
 from mrdiff.maze import Maze, MazeError, load_maze, shipped_mazes
 from mrdiff.planning.methods import METHODS
-from mrdiff.planning.planner import check_methods_fit
+from mrdiff.planning.planner import check_scenarios
 from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario
 
 T = TypeVar("T")
@@ -107,9 +107,7 @@ def checked_scenarios(
     for entry in entries:
         try:
             scenario = load_scenario(entry)
-            maze = load_maze(scenario.maze)
-            scenario.validate(maze)
-            check_methods_fit(scenario, methods)
+            (maze,) = check_scenarios([scenario], methods).values()  # one entry at a time
         except (ScenarioError, MazeError) as exc:
             raise field_error(op, field, entry, str(exc)) from None
         if scenario.name in mazes:

@@ -8,7 +8,7 @@ import yaml
 from mrdiff.diffusion.model import DiffusionConfig, TrajectoryDiffusion
 from mrdiff.maze import load_maze
 from mrdiff.planning.methods import PlanningConfig
-from mrdiff.planning.planner import check_methods_fit, plan_scenario
+from mrdiff.planning.planner import check_methods_fit, check_scenarios, plan_scenario
 from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
 SWAP = """
@@ -99,3 +99,28 @@ def test_the_critic_is_held_to_the_team_only_by_the_methods_that_use_its_value()
         check_methods_fit(team8, ("baseline", "guided"), critic)
     check_methods_fit(team8, ("baseline", "collision_cost_profiled"), critic)
     check_methods_fit(load_scenario("paper"), ("guided",), critic)
+
+
+def test_the_scenarios_are_checked_in_one_place_before_any_plan():
+    paper, swap = load_scenario("paper"), scenario_from_dict(yaml.safe_load(SWAP))
+    twin = load_maze("twin")
+    mazes = check_scenarios([paper, swap], ("baseline",), mazes={"swap": twin})
+    assert list(mazes) == ["paper", "swap"] and mazes["swap"] is twin  # a given maze is used
+    assert mazes["paper"].walls.tolist() == load_maze("paper").walls.tolist()
+    with pytest.raises(ScenarioError, match=r"names must be distinct .* \['paper', 'paper'\]"):
+        check_scenarios([paper, paper], ("baseline",))
+    with pytest.raises(ScenarioError, match=r"'swap' gives each robot its own goal"):
+        check_scenarios([paper, swap], ("guided",))
+    walled = scenario_from_dict(
+        {
+            "name": "walled",
+            "robots": [
+                {"start": [0, 0], "goal": [11, 11]},
+                {"start": [-11, -11], "goal": [-11, -9]},
+            ],
+        }
+    )
+    with pytest.raises(
+        ScenarioError, match=r"'walled': robot 0's start \[0.0, 0.0\] is inside a wall"
+    ):
+        check_scenarios([walled], ("baseline",))

@@ -30,7 +30,7 @@ from mrdiff.numerics import flush_subnormals, torch_threads
 from mrdiff.planning.methods import METHOD_SPECS, PlanningConfig
 from mrdiff.scenarios.scenario import Scenario, ScenarioError
 
-__all__ = ["PLAN_SCHEMA", "check_methods_fit", "plan_scenario", "plan_scenarios"]
+__all__ = ["PLAN_SCHEMA", "check_methods_fit", "check_scenarios", "plan_scenario", "plan_scenarios"]
 
 PLAN_SCHEMA = pa.schema(
     [("scenario", pa.string()), ("maze", pa.string()), ("method", pa.string())]
@@ -61,13 +61,7 @@ def plan_scenarios(
     Every scenario is checked before the first plan is made: its starts and goals
     (`Scenario.validate`) and the methods and critic against its team (`check_methods_fit`),
     a ScenarioError naming the scenario otherwise; so is the config's step count."""
-    names = [s.name for s in scenarios]
-    if len(set(names)) < len(names):
-        raise ScenarioError(f"scenario names must be distinct (they key the plans), got {names}")
-    mazes = {s.name: (mazes or {}).get(s.name) or load_maze(s.maze) for s in scenarios}
-    for scenario in scenarios:
-        scenario.validate(mazes[scenario.name])
-        check_methods_fit(scenario, config.methods, critic)
+    mazes = check_scenarios(scenarios, config.methods, critic, mazes)
     model.sampling_times(config.sampling_steps)
     tables = [_plan_checked(model, critic, s, config, mazes[s.name], progress) for s in scenarios]
     return pd.concat(tables, ignore_index=True)
@@ -84,6 +78,28 @@ def plan_scenario(
     """`plan_scenarios` of one scenario."""
     mazes = None if maze is None else {scenario.name: maze}
     return plan_scenarios(model, critic, [scenario], config, mazes, progress)
+
+
+def check_scenarios(
+    scenarios: list[Scenario],
+    methods: tuple[str, ...],
+    critic: AnyCritic | None = None,
+    mazes: dict[str, Maze] | None = None,
+) -> dict[str, Maze]:
+    """Each scenario's maze (``mazes``' entry, else loaded from ``scenario.maze``), every
+    scenario checked: distinct names, its starts and goals (`Scenario.validate`) and the
+    methods and critic against its team (`check_methods_fit`); a ScenarioError (MazeError
+    for a maze) naming the scenario otherwise."""
+    names = [s.name for s in scenarios]
+    if len(set(names)) < len(names):
+        raise ScenarioError(f"scenario names must be distinct (they key the plans), got {names}")
+    checked = {}
+    for scenario in scenarios:
+        maze = (mazes or {}).get(scenario.name) or load_maze(scenario.maze)
+        scenario.validate(maze)
+        check_methods_fit(scenario, methods, critic)
+        checked[scenario.name] = maze
+    return checked
 
 
 def check_methods_fit(
