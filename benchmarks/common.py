@@ -84,14 +84,12 @@ def planning_profile(methods: Sequence[str]):
 
 def diffusion_profile():
     """The paper profile's DiffusionConfig, trajectories' horizon and trajectory count."""
-    from mrdiff.diffusion.model import DiffusionConfig
+    from pipeline.assets.diffusion import DiffusionStageConfig
 
     ops = profile_ops()
-    raw = ops["diffusion_checkpoint"]["config"]
-    names = {f.name for f in dataclasses.fields(DiffusionConfig)}
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in names}
+    model = DiffusionStageConfig(**ops["diffusion_checkpoint"]["config"]).to_library()
     data = ops["trajectories"]["config"]
-    return DiffusionConfig(**kwargs), data["horizon"], data["n_trajectories"]
+    return model, data["horizon"], data["n_trajectories"]
 
 
 def diffusion_stage():

@@ -47,16 +47,13 @@ def field_docstrings(cls: type) -> dict[str, str]:
 
 
 def library_value(cls: type, path: str) -> tuple[Any, type, str]:
-    """``cls()``'s value at the dotted ``path`` (an integer part indexes a tuple), with the
-    dataclass that owns the last named field and that field's name."""
+    """``cls()``'s value at the dotted ``path``, with the dataclass that owns the last field
+    and that field's name."""
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
     value: Any = cls()
     owner, name = cls, ""
     for part in path.split("."):
-        if part.isdigit():
-            value = value[int(part)]
-            continue
         if not dataclasses.is_dataclass(value) or part not in {
             f.name for f in dataclasses.fields(value)
         }:

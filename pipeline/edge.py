@@ -17,7 +17,6 @@ import dagster as dg
 import pydantic
 
 from mrdiff.maze import Maze, MazeError, load_maze, shipped_mazes
-from mrdiff.planning.methods import METHODS
 from mrdiff.planning.planner import check_scenarios
 from mrdiff.scenarios.scenario import Scenario, ScenarioError, load_scenario
 
@@ -87,15 +86,6 @@ def upstream_metadata(context: dg.AssetExecutionContext, asset: str, key: str) -
         return None
     entry = event.asset_materialization.metadata.get(key)
     return None if entry is None else entry.value
-
-
-def known_methods(methods: list[str]) -> list[str]:
-    """The methods, or a ValueError naming the unknown ones and the accepted ones (a list of
-    Literal is not a Dagster config type, so the check is a validator)."""
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise ValueError(f"unknown methods {unknown}; accepted: {list(METHODS)}")
-    return methods
 
 
 def checked_scenarios(

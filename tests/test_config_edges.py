@@ -15,7 +15,12 @@ from pipeline.assets.diffusion import (
     DiffusionStageConfig,
     diffusion_checkpoint,
 )
-from pipeline.assets.planning import GuidedPlansConfig, InterferenceCheckConfig, guided_plans
+from pipeline.assets.planning import (
+    GuidedPlansConfig,
+    InterferenceCheckConfig,
+    StrictSuccessCheckConfig,
+    guided_plans,
+)
 from pipeline.assets.single_agent import (
     PolicyCheckConfig,
     PolicyConfig,
@@ -66,6 +71,7 @@ CONFIGS = [
             "accepted: ['baseline', 'guided', 'guided_clearance', 'collision_cost'",
         ),
         (GuidedPlansConfig, "success_methods", ["magic"], "unknown ['magic']"),
+        (StrictSuccessCheckConfig, "methods", ["greedy"], "unknown ['greedy']; accepted: ["),
         (GuidedPlansConfig, "retiming.separation", 0.0, "greater than 0"),
         (GuidedPlansConfig, "repeats", 0, "greater than or equal to 1"),
         (GuidedPlansConfig, "guidance.space", "x0", "'noisy' or 'clean'"),

@@ -19,19 +19,18 @@ from mrdiff.evaluation.plans import (
 )
 from mrdiff.evaluation.reports import metric_summary_markdown, metric_summary_numbers
 from mrdiff.evaluation.success import FAILURE_REASONS
-from mrdiff.planning.methods import BEST_METHOD, METHODS, PlanningConfig
+from mrdiff.planning.methods import BEST_METHOD, METHODS, Method, PlanningConfig
 from mrdiff.planning.planner import plan_scenarios
 from mrdiff.plots.charts import plot_nearest_neighbour, plot_rates, plot_success_by_team
 from mrdiff.plots.maps import plot_joint_plans
 from mrdiff.scenarios.scenario import ScenarioError
 from pipeline.assets.coordination import mappo_critic
 from pipeline.assets.diffusion import diffusion_checkpoint
-from pipeline.defaults import library_config
+from pipeline.defaults import config_type, library_config
 from pipeline.edge import (
     ConfigFieldError,
     EdgeConfig,
     checked_scenarios,
-    known_methods,
     maze_digest,
 )
 from pipeline.stage import StageResult, materialize
@@ -216,17 +215,12 @@ class StrictSuccessCheckConfig(EdgeConfig):
     default_min_success: float = Field(
         0.95, ge=0, le=1, description="The least share for scenarios min_success does not name."
     )
-    methods: list[str] = Field(
+    methods: config_type(tuple[Method, ...]) = Field(
         [BEST_METHOD],
         min_length=1,
         description=f"Methods the check holds to it, of {METHODS}; those guided_plans did not "
         "run are skipped.",
     )
-
-    @pydantic.field_validator("methods")
-    @classmethod
-    def _known_methods(cls, methods: list[str]) -> list[str]:
-        return known_methods(methods)
 
     @pydantic.field_validator("min_success")
     @classmethod
