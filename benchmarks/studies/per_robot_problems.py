@@ -89,6 +89,14 @@ def main() -> None:
         help="the model planner's keep-right shift of each path (m; 0: off)",
     )
     parser.add_argument(
+        "--lane-choices",
+        type=float,
+        nargs="*",
+        default=list(ModelPlannerConfig.lane_choices),
+        help="lanes beside a path (m to its right; negative: left) the model planner's timing "
+        "tries when the path finds none (the planner's by default; the flag alone: none)",
+    )
+    parser.add_argument(
         "--timing-horizon",
         type=int,
         help="states of the model planner's joint plans (default: the model's horizon)",
@@ -121,6 +129,7 @@ def main() -> None:
         separation_scale=args.separation_scale,
         separation_margin=args.separation_margin,
         lane_offset=args.lane_offset,
+        lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
     )
     grid_config = GridPlannerConfig(criterion=criterion)

@@ -8,10 +8,11 @@ Two measurements per set of a split of configs/problems.yaml (validation by defa
   robot needs more states than the horizon is out of reach of a planner on such routes; the
   spare states are the time the robots have to wait for each other.
 - **The first timing** (the home's diffusion model): the paths `plan_with_model` samples first
-  (the same noise as `benchmarks.studies.per_robot_problems`), timed as it times them. For
-  each robot left without a timing, the robots whose timed plan alone leaves it none
-  (`blockers`); each such pair is timed again by itself, in both orders. A pair that neither
-  order separates cannot be freed by timing these paths: one of them must change. Such pairs
+  (the same noise as `benchmarks.studies.per_robot_problems`), timed as it times them, on
+  their own paths only (no lane choices). For each robot left without a timing, the robots
+  whose timed plan alone leaves it none (`blockers`); each such pair is timed again by
+  itself, in both orders. A pair that neither order separates cannot be freed by timing
+  these paths: one of them must change. Such pairs
   are classed by how the paths meet where they come closest (the same way: one robot would
   have to overtake the other on one line; head-on; across), counted where one robot's start
   and goal both lie within the timing's blocking distance of the other's path (the other

@@ -13,9 +13,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
 
+from mrdiff.evaluation.validity import plan_validity
 from mrdiff.maze import Maze
 
-__all__ = ["keep_right"]
+__all__ = ["keep_right", "in_lane", "lane_alternatives"]
 
 # Timesteps over which the direction of travel is averaged, and the shift evened out.
 DIRECTION_WINDOW = 15
@@ -52,3 +53,38 @@ def keep_right(
     shift = shift * np.clip(home / ramp, 0.0, 1.0) if ramp > 0 else shift
     shift[0] = shift[-1] = 0.0
     return path + shift[:, None] * right
+
+
+def in_lane(
+    path: np.ndarray, maze: Maze, offset: float, *, clearance: float, ramp: float = 1.0
+) -> np.ndarray:
+    """The path [H, 2] shifted `offset` (m) to its right, or -offset to its left when offset
+    is negative (`keep_right` of the path driven backwards); 0 leaves it as it is."""
+    path = np.asarray(path, dtype=float)
+    if offset >= 0:
+        return keep_right(path, maze, offset, clearance=clearance, ramp=ramp)
+    return keep_right(path[::-1], maze, -offset, clearance=clearance, ramp=ramp)[::-1].copy()
+
+
+def lane_alternatives(
+    paths: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    maze: Maze,
+    offsets: tuple[float, ...],
+    *,
+    clearance: float,
+) -> list[np.ndarray]:
+    """For each path [N, H, 2], its shifts by each of `offsets` (`in_lane`) that keep the
+    body wall-safe and differ from the path, in the order given: [A_i, H, 2] each (A_i may be
+    0), the lanes a timing may move a robot to when its own path finds none."""
+    out = []
+    for path, start, goal in zip(np.asarray(paths, float), starts, goals, strict=True):
+        shifted = np.array(
+            [in_lane(path, maze, offset, clearance=clearance) for offset in offsets]
+        ).reshape(len(offsets), *path.shape)
+        moved = np.abs(shifted - path).max(axis=(1, 2), initial=0.0) > 1e-9
+        ends = [np.repeat(np.asarray(end, float)[None], len(offsets), 0) for end in (start, goal)]
+        safe = plan_validity(shifted, *ends, maze)["wall_safe"] if len(offsets) else moved
+        out.append(shifted[np.asarray(safe, bool) & moved])
+    return out

@@ -7,7 +7,8 @@ separation term (`separation_scale`), so that a robot that must pass another on 
 gets its own lane. A path that is not wall-safe is drawn again, up to the sampler's
 attempts. The paths are then timed within the car's acceleration limits, longest
 path first, each robot keeping apart from those timed before it (`retime_robots`, kind
-"accel"). While the joint plan fails the success criterion, the robots at fault (left without
+"accel"); with `lane_choices`, a robot whose path finds no timing tries lanes beside it.
+While the joint plan fails the success criterion, the robots at fault (left without
 a timing, wall-unsafe, or over the limits) get fresh paths from fresh noise and are timed
 against the robots already timed, which stay fixed; every round counts against the time
 limit.
@@ -18,13 +19,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from mrdiff.bounds import Count, NonNegative, NonNegativeInt, Positive
-from mrdiff.coordination.lanes import keep_right
+from mrdiff.bounds import Count, Ge, Le, NonNegative, NonNegativeInt, Positive
+from mrdiff.coordination.lanes import keep_right, lane_alternatives
 from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
@@ -86,7 +88,13 @@ class ModelPlannerConfig:
     """Shift of each sampled path to the right of its direction of travel, so that opposing
     streams pass on separate lanes (m; `mrdiff.coordination.lanes`; 0: off)."""
     lane_clearance: NonNegative = 0.33
-    """Distance from every wall that the lane shift keeps (m): the body and a margin."""
+    """Distance from every wall that the lane shift and the lane choices keep (m): the body
+    and a margin."""
+    lane_choices: tuple[Annotated[float, Ge(-2.0), Le(2.0)], ...] = (0.5, -0.5, 1.0, -1.0)
+    """Lanes beside a robot's path that the timing tries, in order, when the path itself
+    finds none: shifts to its right (m; negative: to its left), each kept only where it
+    stays wall-safe (`mrdiff.coordination.lanes.in_lane`; empty: none; docs/decisions.md
+    says why these)."""
     retiming: RetimingConfig = field(
         default_factory=lambda: RetimingConfig(kind="accel", restarts=2, longest_first=True)
     )
@@ -127,6 +135,8 @@ class ModelPlannerConfig:
             )
         if self.separation_margin <= 0:
             raise ValueError(f"separation_margin must be > 0, got {self.separation_margin}")
+        if any(not -2.0 <= choice <= 2.0 for choice in self.lane_choices):
+            raise ValueError(f"lane_choices must lie in [-2, 2] m, got {self.lane_choices}")
 
 
 def blockers(
@@ -233,6 +243,15 @@ def _in_lanes(paths, safe, starts, goals, maze, config):
     return np.where(kept[:, None, None], shifted, paths), safe | kept
 
 
+def _lanes(paths, starts, goals, maze, config) -> list[np.ndarray] | None:
+    """The lane choices of each path, or None when the config has none."""
+    if not config.lane_choices:
+        return None
+    return lane_alternatives(
+        paths, starts, goals, maze, config.lane_choices, clearance=config.lane_clearance
+    )
+
+
 def stretched(paths: np.ndarray, horizon: int) -> np.ndarray:
     """Paths [N, H, 2] resampled evenly in time to [N, horizon, 2] (the same when H is
     horizon): state k lies at k (H - 1) / (horizon - 1) of the original steps."""
@@ -260,7 +279,9 @@ def plan_with_model(
     limit = config.criterion.time_limit
     horizon = config.timing_horizon or model.horizon
     paths = stretched(sample_paths(model, starts, goals, maze, config, seed=seed), horizon)
-    timed, unresolved = retime_robots(paths, config.retiming)
+    timed, unresolved = retime_robots(
+        paths, config.retiming, alternatives=_lanes(paths, starts, goals, maze, config)
+    )
     rounds = 1
     while rounds < config.rounds and time.perf_counter() - begin < limit:
         fault = robots_at_fault(timed, maze, config.criterion, unresolved)
@@ -278,7 +299,10 @@ def plan_with_model(
             model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=kept
         )
         paths[fault] = stretched(fresh, horizon)
-        again, left = retime_robots(paths[fault], config.retiming, fixed=timed[keep])
+        lanes = _lanes(paths[fault], starts[fault], goals[fault], maze, config)
+        again, left = retime_robots(
+            paths[fault], config.retiming, fixed=timed[keep], alternatives=lanes
+        )
         timed[fault] = again
         unresolved = [fault[i] for i in left]
         rounds += 1

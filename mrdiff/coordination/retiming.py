@@ -305,12 +305,28 @@ def retime_robots(
     positions: np.ndarray,
     config: RetimingConfig = RetimingConfig(),
     fixed: np.ndarray | None = None,
+    alternatives: list[np.ndarray] | None = None,
 ) -> tuple[np.ndarray, list[int]]:
     """`retime`, naming the robots left unresolved (they keep their planned timing). fixed
-    [K, H, 2]: robots already timed that every robot here keeps apart from as well."""
+    [K, H, 2]: robots already timed that every robot here keeps apart from as well.
+    alternatives: for each robot, other paths [A, H, 2] tried in order when its own finds no
+    timing (a lane beside it, say); a robot timed on one of them drives that path."""
     positions = np.asarray(positions, dtype=float)
     fixed = np.empty((0, *positions.shape[1:])) if fixed is None else np.asarray(fixed, float)
-    timing = {"delay": delay_timing, "profile": profile_timing, "accel": _accel_timing}[config.kind]
+    if alternatives is not None and len(alternatives) != len(positions):
+        raise ValueError(
+            f"alternatives must hold one array per robot ({len(positions)}), got "
+            f"{len(alternatives)}"
+        )
+    single = {"delay": delay_timing, "profile": profile_timing, "accel": _accel_timing}[config.kind]
+
+    def timing(robot: int, others: np.ndarray) -> np.ndarray | None:
+        for path in [positions[robot], *([] if alternatives is None else alternatives[robot])]:
+            timed = single(path, others, config)
+            if timed is not None:
+                return timed
+        return None
+
     order = list(path_order(positions))
     if config.longest_first:
         order = order[::-1]
@@ -319,7 +335,7 @@ def retime_robots(
         out, failed = positions.copy(), []
         for rank, robot in enumerate(order):
             done = [r for r in order[:rank] if r not in failed]
-            timed = timing(positions[robot], np.concatenate([fixed, out[done]]), config)
+            timed = timing(robot, np.concatenate([fixed, out[done]]))
             if timed is None:
                 failed.append(robot)
             else:
