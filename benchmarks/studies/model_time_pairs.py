@@ -4,7 +4,8 @@ On the first problems of validation sets of configs/problems.yaml, with the home
 model and the model planner's paths (the team's, on the same noise as
 `benchmarks.studies.per_robot_problems`: noise k for problem k):
 - **pairs at the model's own time**, before any timing: the pairs closer than the criterion's
-  0.508 m along every step, and the bodies at a wall, at each separation weight given;
+  0.508 m along every step, the bodies at a wall and the robots over the car's limits, at
+  each separation weight given;
 - **conflict repair at the model's time** (as MMD plans, no timing): round after round, a
   vertex cover of the pairs closer than `--repair-distance` is sampled again with the
   conflict term against every other robot's plan; printed, the pairs left after each round,
@@ -101,9 +102,10 @@ def main() -> None:
             for scale in args.separation:
                 config = dataclasses.replace(base, separation_scale=scale)
                 paths = sample_paths(model, starts, goals, maze, config, seed=index)
-                walls = ~robot_checks(paths, maze, criterion)["wall_safe"]
+                checks = robot_checks(paths, maze, criterion)
                 row[f"pairs_at_{scale}"] = len(close_pairs(paths, criterion.separation))
-                row[f"walls_at_{scale}"] = int(walls.sum())
+                row[f"walls_at_{scale}"] = int((~checks["wall_safe"]).sum())
+                row[f"over_limits_at_{scale}"] = int((~checks["within_limits"]).sum())
             paths = sample_paths(model, starts, goals, maze, base, seed=index)
             without = retime_robots(paths, base.retiming)[1]
             lanes = lane_alternatives(
