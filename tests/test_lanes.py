@@ -76,17 +76,16 @@ def test_lane_alternatives_keep_the_lanes_that_move_the_path_and_stay_off_the_wa
         "name: along\narena: [-10, -10, 10, 10]\nwalls:\n  - [-7, -3, 7, -0.6]\n"
     )
     path = straight()
-    ends = path[:1], path[-1:]
-    (lanes,) = lane_alternatives(path[None], *ends, along, (0.5, -0.5, 0.0), clearance=0.33)
+    (lanes,) = lane_alternatives(path[None], along, (0.5, -0.5, 0.0), clearance=0.33)
     assert lanes.shape == (2, *path.shape)
     np.testing.assert_allclose(lanes[0, 20:-20, 1], -0.25, atol=1e-9)
     np.testing.assert_allclose(lanes[1, 20:-20, 1], 0.5, atol=1e-9)
     # Allowed to come within 0.1 m of the face, the right lane would put the body (0.254 m)
     # in the wall: it is dropped, the left lane kept.
-    (lanes,) = lane_alternatives(path[None], *ends, along, (0.5, -0.5), clearance=0.1)
+    (lanes,) = lane_alternatives(path[None], along, (0.5, -0.5), clearance=0.1)
     assert lanes.shape == (1, *path.shape)
     np.testing.assert_allclose(lanes[0, 20:-20, 1], 0.5, atol=1e-9)
-    (none,) = lane_alternatives(path[None], *ends, along, (), clearance=0.33)
+    (none,) = lane_alternatives(path[None], along, (), clearance=0.33)
     assert none.shape == (0, *path.shape)
 
 

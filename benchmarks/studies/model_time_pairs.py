@@ -108,9 +108,7 @@ def main() -> None:
                 row[f"over_limits_at_{scale}"] = int((~checks["within_limits"]).sum())
             paths = sample_paths(model, starts, goals, maze, base, seed=index)
             without = retime_robots(paths, base.retiming)[1]
-            lanes = lane_alternatives(
-                paths, starts, goals, maze, base.lane_choices, clearance=base.lane_clearance
-            )
+            lanes = lane_alternatives(paths, maze, base.lane_choices, clearance=base.lane_clearance)
             row["untimed"] = len(without)
             row["untimed_with_lanes"] = len(
                 retime_robots(paths, base.retiming, alternatives=lanes)[1]

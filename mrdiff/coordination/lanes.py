@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
 
-from mrdiff.evaluation.validity import plan_validity
+from mrdiff.evaluation.validity import swept_clearance
 from mrdiff.maze import Maze
+from mrdiff.sim.car import ROBOT_RADIUS
 
 __all__ = ["keep_right", "in_lane", "lane_alternatives"]
 
@@ -68,23 +69,21 @@ def in_lane(
 
 def lane_alternatives(
     paths: np.ndarray,
-    starts: np.ndarray,
-    goals: np.ndarray,
     maze: Maze,
     offsets: tuple[float, ...],
     *,
     clearance: float,
+    radius: float = ROBOT_RADIUS,
 ) -> list[np.ndarray]:
     """For each path [N, H, 2], its shifts by each of `offsets` (`in_lane`) that keep the
-    body wall-safe and differ from the path, in the order given: [A_i, H, 2] each (A_i may be
-    0), the lanes a timing may move a robot to when its own path finds none."""
-    out = []
-    for path, start, goal in zip(np.asarray(paths, float), starts, goals, strict=True):
-        shifted = np.array(
-            [in_lane(path, maze, offset, clearance=clearance) for offset in offsets]
-        ).reshape(len(offsets), *path.shape)
-        moved = np.abs(shifted - path).max(axis=(1, 2), initial=0.0) > 1e-9
-        ends = [np.repeat(np.asarray(end, float)[None], len(offsets), 0) for end in (start, goal)]
-        safe = plan_validity(shifted, *ends, maze)["wall_safe"] if len(offsets) else moved
-        out.append(shifted[np.asarray(safe, bool) & moved])
-    return out
+    body (`radius`) off every wall along every step and differ from the path, in the order
+    given: [A_i, H, 2] each (A_i may be 0), the lanes a timing may move a robot to when its
+    own path finds none."""
+    paths = np.asarray(paths, dtype=float)
+    shifted = np.array(
+        [[in_lane(path, maze, offset, clearance=clearance) for offset in offsets] for path in paths]
+    ).reshape(len(paths), len(offsets), *paths.shape[1:])
+    moved = np.abs(shifted - paths[:, None]).max(axis=(2, 3), initial=0.0) > 1e-9
+    lanes = shifted.reshape(-1, *paths.shape[1:])
+    safe = swept_clearance(maze, lanes).reshape(moved.shape) >= radius if len(lanes) else moved
+    return [robot[keep] for robot, keep in zip(shifted, moved & safe, strict=True)]

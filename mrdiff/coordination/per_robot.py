@@ -26,7 +26,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from mrdiff.bounds import Count, Ge, Le, NonNegative, NonNegativeInt, Positive
-from mrdiff.coordination.lanes import keep_right, lane_alternatives
+from mrdiff.coordination.lanes import lane_alternatives
 from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
@@ -225,7 +225,7 @@ def sample_paths(
         ).numpy()[..., :2]
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]
         if config.lane_offset > 0:
-            fresh, safe = _in_lanes(fresh, safe, starts[chosen], goals[chosen], maze, config)
+            fresh, safe = _in_lanes(fresh, safe, maze, config)
         paths[pending] = fresh
         pending = pending[~safe]
         if not len(pending):
@@ -233,23 +233,20 @@ def sample_paths(
     return paths
 
 
-def _in_lanes(paths, safe, starts, goals, maze, config):
+def _in_lanes(paths, safe, maze, config):
     """The paths shifted into their lanes where the shifted path is wall-safe too; the
     others as sampled."""
-    shifted = np.stack(
-        [keep_right(p, maze, config.lane_offset, clearance=config.lane_clearance) for p in paths]
-    )
-    kept = plan_validity(shifted, starts, goals, maze)["wall_safe"]
-    return np.where(kept[:, None, None], shifted, paths), safe | kept
+    lanes = lane_alternatives(paths, maze, (config.lane_offset,), clearance=config.lane_clearance)
+    kept = np.array([len(lane) > 0 for lane in lanes], dtype=bool)
+    shifted = [lane[0] if len(lane) else path for lane, path in zip(lanes, paths, strict=True)]
+    return np.array(shifted).reshape(paths.shape), safe | kept
 
 
-def _lanes(paths, starts, goals, maze, config) -> list[np.ndarray] | None:
+def _lanes(paths, maze, config) -> list[np.ndarray] | None:
     """The lane choices of each path, or None when the config has none."""
     if not config.lane_choices:
         return None
-    return lane_alternatives(
-        paths, starts, goals, maze, config.lane_choices, clearance=config.lane_clearance
-    )
+    return lane_alternatives(paths, maze, config.lane_choices, clearance=config.lane_clearance)
 
 
 def stretched(paths: np.ndarray, horizon: int) -> np.ndarray:
@@ -280,7 +277,7 @@ def plan_with_model(
     horizon = config.timing_horizon or model.horizon
     paths = stretched(sample_paths(model, starts, goals, maze, config, seed=seed), horizon)
     timed, unresolved = retime_robots(
-        paths, config.retiming, alternatives=_lanes(paths, starts, goals, maze, config)
+        paths, config.retiming, alternatives=_lanes(paths, maze, config)
     )
     rounds = 1
     while rounds < config.rounds and time.perf_counter() - begin < limit:
@@ -299,7 +296,7 @@ def plan_with_model(
             model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=kept
         )
         paths[fault] = stretched(fresh, horizon)
-        lanes = _lanes(paths[fault], starts[fault], goals[fault], maze, config)
+        lanes = _lanes(paths[fault], maze, config)
         again, left = retime_robots(
             paths[fault], config.retiming, fixed=timed[keep], alternatives=lanes
         )
