@@ -135,6 +135,30 @@ def stored(*assets: str):
     return values[0] if len(values) == 1 else values
 
 
+def stored_diffusion_model():
+    """The home's latest diffusion model, torch on this machine's two threads."""
+    import torch
+
+    from mrdiff.diffusion.model import from_checkpoint
+
+    torch.set_num_threads(2)
+    return from_checkpoint(stored("diffusion_checkpoint"))
+
+
+def first_problems(sets: Sequence[str], count: int, maze, split: str = "validation"):
+    """(set name, index, problem) of the first `count` problems of each set named, of a split
+    of configs/problems.yaml in its order; the machine and the split's seed are printed
+    first."""
+    from mrdiff.scenarios.problem_sets import problem_set, split_sets
+
+    config = yaml.safe_load((ROOT / "configs" / "problems.yaml").read_text())[split]
+    print(f"{cpu_name()}; split {split} (seed {config['seed']})", flush=True)
+    for set_config in split_sets(config):
+        if set_config.name in sets:
+            for index, problem in enumerate(problem_set(set_config, maze)[:count]):
+                yield set_config.name, index, problem
+
+
 def latest_models():
     """The diffusion model and the critic of the latest diffusion_checkpoint and
     mappo_critic."""

@@ -22,3 +22,18 @@ def test_close_pairs_count_along_the_steps_and_the_cover_touches_each():
     # Two disjoint pairs need one robot each, the lower index among equals.
     assert model_time_pairs.vertex_cover(np.array([[1, 2], [0, 3]]), 4) == [0, 1]
     assert model_time_pairs.vertex_cover(np.empty((0, 2)), 4) == []
+
+
+def test_the_spread_of_draws_is_the_largest_gap_between_two_draws_at_one_state():
+    from benchmarks.studies.draw_spread import draw_spread
+
+    # Robot 0's three draws: on y = 0, on y = 0.1 and, at the last state only, 0.5 m off.
+    base = np.stack([np.linspace(0.0, 4.0, 5), np.zeros(5)], axis=1)
+    lifted = base + [0.0, 0.1]
+    late = base.copy()
+    late[-1, 1] = 0.5
+    still = np.zeros((5, 2))
+    draws = np.stack([np.stack([d, still]) for d in (base, lifted, late)])  # [3, 2, 5, 2]
+    np.testing.assert_allclose(draw_spread(draws), [0.5, 0.0])
+    np.testing.assert_allclose(draw_spread(draws[:2]), [0.1, 0.0])
+    np.testing.assert_allclose(draw_spread(draws[:1]), [0.0, 0.0])

@@ -25,18 +25,14 @@ import dataclasses
 import json
 
 import numpy as np
-import yaml
 
-from benchmarks.common import ROOT, argument_parser, cpu_name, stored
+from benchmarks.common import argument_parser, first_problems, stored_diffusion_model
 from mrdiff.coordination.lanes import lane_alternatives
 from mrdiff.coordination.per_robot import ModelPlannerConfig, sample_paths
 from mrdiff.coordination.retiming import retime_robots
 from mrdiff.evaluation.metrics import pair_step_distances
 from mrdiff.evaluation.success import SuccessCriterion, robot_checks
 from mrdiff.maze import load_maze
-from mrdiff.scenarios.problem_sets import problem_set, split_sets
-
-PROBLEMS = ROOT / "configs" / "problems.yaml"
 
 
 def close_pairs(paths: np.ndarray, distance: float) -> np.ndarray:
@@ -82,47 +78,35 @@ def main() -> None:
     parser.add_argument("--repair-distance", type=float, default=0.6)
     parser.add_argument("--repair-scale", type=float, default=0.003, help="conflict weight")
     args = parser.parse_args()
-    import torch
-
-    from mrdiff.diffusion.model import from_checkpoint
-
-    torch.set_num_threads(2)
-    model = from_checkpoint(stored("diffusion_checkpoint"))
+    model = stored_diffusion_model()
     maze = load_maze("paper")
-    split = yaml.safe_load(PROBLEMS.read_text())["validation"]
     criterion = SuccessCriterion()
     base = ModelPlannerConfig()
-    print(f"{cpu_name()}; split validation (seed {split['seed']})", flush=True)
-    for set_config in split_sets(split):
-        if set_config.name not in args.sets:
-            continue
-        for index, problem in enumerate(problem_set(set_config, maze)[: args.count]):
-            starts, goals = problem.starts(), problem.goals()
-            row: dict = {"set": set_config.name, "problem": index}
-            for scale in args.separation:
-                config = dataclasses.replace(base, separation_scale=scale)
-                paths = sample_paths(model, starts, goals, maze, config, seed=index)
-                checks = robot_checks(paths, maze, criterion)
-                row[f"pairs_at_{scale}"] = len(close_pairs(paths, criterion.separation))
-                row[f"walls_at_{scale}"] = int((~checks["wall_safe"]).sum())
-                row[f"over_limits_at_{scale}"] = int((~checks["within_limits"]).sum())
-            paths = sample_paths(model, starts, goals, maze, base, seed=index)
-            without = retime_robots(paths, base.retiming)[1]
-            lanes = lane_alternatives(paths, maze, base.lane_choices, clearance=base.lane_clearance)
-            row["untimed"] = len(without)
-            row["untimed_with_lanes"] = len(
-                retime_robots(paths, base.retiming, alternatives=lanes)[1]
-            )
-            config = dataclasses.replace(base, conflict_scale=args.repair_scale)
-            left, repaired = repair(
-                model, starts, goals, maze, config, paths, index, args.repair_rounds,
-                args.repair_distance,
-            )  # fmt: skip
-            checks = robot_checks(repaired, maze, criterion)
-            row["repair_pairs_by_round"] = left
-            row["repair_over_limits"] = int((~checks["within_limits"]).sum())
-            row["repair_walls"] = int((~checks["wall_safe"]).sum())
-            print(json.dumps(row), flush=True)
+    for set_name, index, problem in first_problems(args.sets, args.count, maze):
+        starts, goals = problem.starts(), problem.goals()
+        row: dict = {"set": set_name, "problem": index}
+        for scale in args.separation:
+            config = dataclasses.replace(base, separation_scale=scale)
+            paths = sample_paths(model, starts, goals, maze, config, seed=index)
+            checks = robot_checks(paths, maze, criterion)
+            row[f"pairs_at_{scale}"] = len(close_pairs(paths, criterion.separation))
+            row[f"walls_at_{scale}"] = int((~checks["wall_safe"]).sum())
+            row[f"over_limits_at_{scale}"] = int((~checks["within_limits"]).sum())
+        paths = sample_paths(model, starts, goals, maze, base, seed=index)
+        without = retime_robots(paths, base.retiming)[1]
+        lanes = lane_alternatives(paths, maze, base.lane_choices, clearance=base.lane_clearance)
+        row["untimed"] = len(without)
+        row["untimed_with_lanes"] = len(retime_robots(paths, base.retiming, alternatives=lanes)[1])
+        config = dataclasses.replace(base, conflict_scale=args.repair_scale)
+        left, repaired = repair(
+            model, starts, goals, maze, config, paths, index, args.repair_rounds,
+            args.repair_distance,
+        )  # fmt: skip
+        checks = robot_checks(repaired, maze, criterion)
+        row["repair_pairs_by_round"] = left
+        row["repair_over_limits"] = int((~checks["within_limits"]).sum())
+        row["repair_walls"] = int((~checks["wall_safe"]).sum())
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

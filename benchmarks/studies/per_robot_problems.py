@@ -52,6 +52,7 @@ def summary(name: str, planner: str, results: list) -> dict:
         else None,
         "median_seconds": round(float(np.median([r.seconds for r in results])), 2),
         "successes": [bool(r.verdict["success"]) for r in results],
+        "routed_robots": [len(r.routed) for r in results],
     }
 
 
@@ -97,6 +98,12 @@ def main() -> None:
         "tries when the path finds none (the planner's by default; the flag alone: none)",
     )
     parser.add_argument(
+        "--no-route-fallback",
+        action="store_true",
+        help="the model planner keeps a path that is not wall-safe after the sampler's attempts "
+        "instead of driving the maze's shortest route",
+    )
+    parser.add_argument(
         "--timing-horizon",
         type=int,
         help="states of the model planner's joint plans (default: the model's horizon)",
@@ -131,6 +138,7 @@ def main() -> None:
         lane_offset=args.lane_offset,
         lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
+        route_fallback=not args.no_route_fallback,
     )
     grid_config = GridPlannerConfig(criterion=criterion)
     print(

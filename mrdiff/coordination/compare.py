@@ -31,10 +31,11 @@ def plan_side_by_side(
     horizon: int | None = None,
 ) -> pd.DataFrame:
     """The plans of problems (scenarios of per-robot problems: their name, starts() and
-    goals()), one row per (problem, planner, agent, t) with x, y, the goal, and the
-    joint plan's seconds and rounds; a planner that found no plan has one row per agent at
-    t = 0 with x, y NaN. Problem k of the model planner draws its noise from (seed, k).
-    Both planners' plans have `horizon` states (None: the model's)."""
+    goals()), one row per (problem, planner, agent, t) with x, y, the goal, and the joint
+    plan's seconds, rounds and robots on the maze's shortest route (routed_robots); a
+    planner that found no plan has one row per agent at t = 0 with x, y NaN. Problem k of
+    the model planner draws its noise from (seed, k). Both planners' plans have `horizon`
+    states (None: the model's)."""
     horizon = horizon or model.horizon
     model_config = dataclasses.replace(model_config, timing_horizon=horizon)
     rows = []
@@ -64,6 +65,7 @@ def plan_side_by_side(
                         "goal_y": np.repeat(goals[:, 1], steps),
                         "seconds": result.seconds,
                         "rounds": result.rounds,
+                        "routed_robots": len(result.routed),
                     }
                 )
             )
@@ -74,7 +76,7 @@ def judge_plans(
     plans: pd.DataFrame, maze: Maze, criterion: SuccessCriterion | None = None
 ) -> pd.DataFrame:
     """One row per (problem, planner): the criterion's verdict on `plan_side_by_side`'s
-    plans (a missing plan fails by time), with n_robots, seconds and rounds."""
+    plans (a missing plan fails by time), with n_robots, seconds, rounds and routed_robots."""
     rows = []
     ordered = plans.sort_values(["problem", "planner", "agent", "t"], kind="stable")
     for (problem, planner), group in ordered.groupby(["problem", "planner"], sort=False):
@@ -93,6 +95,9 @@ def judge_plans(
                 "n_robots": n,
                 "seconds": seconds,
                 "rounds": int(group.rounds.iloc[0]),
+                "routed_robots": int(group.routed_robots.iloc[0])
+                if "routed_robots" in group
+                else 0,
                 **verdict,
             }
         )
@@ -112,7 +117,8 @@ def car_plan_table(plans: pd.DataFrame, maze: str) -> pd.DataFrame:
 
 def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
     """Per planner: successes over problems with the 95 % Wilson interval, failures by
-    reason, the median seconds to a successful plan, the median seconds over all, and,
+    reason, the median seconds to a successful plan, the median seconds over all, the
+    robots that drove the maze's shortest route instead of a planned path, and,
     where the verdicts carry the cars' runs (`clean`), the share of clean car runs over all
     problems (a problem without a plan counts as not clean)."""
     rows = []
@@ -131,6 +137,7 @@ def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
                 if len(wins)
                 else float("nan"),
                 "median_seconds": float(group.seconds.median()),
+                "routed_robots": int(group.routed_robots.sum()) if "routed_robots" in group else 0,
             }
         )
         if "clean" in group:

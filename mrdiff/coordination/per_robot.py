@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 from mrdiff.bounds import Count, Ge, Le, NonNegative, NonNegativeInt, Positive
 from mrdiff.coordination.lanes import lane_alternatives
 from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
+from mrdiff.coordination.routes import route_path
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
 from mrdiff.evaluation.validity import plan_validity
@@ -47,18 +48,21 @@ __all__ = [
     "robots_at_fault",
     "sample_paths",
     "stretched",
+    "with_routes",
 ]
 
 
 @dataclass(frozen=True)
 class JointPlan:
     """A planner's answer to one problem: positions [N, H, 2] (None when it found none), the
-    seconds it took (every attempt), the rounds it used and the criterion's verdict."""
+    seconds it took (every attempt), the rounds it used, the criterion's verdict and the
+    robots that drive the maze's shortest route instead of a planned path."""
 
     positions: np.ndarray | None
     seconds: float
     rounds: int
     verdict: dict
+    routed: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,11 @@ class ModelPlannerConfig:
     problems: the criterion, the timing, the planners")."""
     rounds: Count = 8
     """Rounds of fresh paths for the robots at fault, counting the first."""
+    route_fallback: bool = True
+    """A robot whose sampled path is still not wall-safe after the sampler's attempts drives
+    the maze's shortest body route instead (`mrdiff.coordination.routes`): the model's draws
+    for one trip hardly differ, so sampling it again gives the same wall (docs/decisions.md,
+    "Routes where the model's path meets a wall")."""
     timing_horizon: Count | None = None
     """States of the joint plan: each sampled path is stretched evenly to this many before it
     is timed, so a timing may take longer than the model's horizon (waits included); None:
@@ -145,11 +154,14 @@ def blockers(
     """The robots among candidates whose timed plan [H, 2] (rows of timed) alone leaves the
     path [H, 2] without a timing: the other side of its conflicts. A robot that never comes
     within the blocking distance of the path (with a step's length to spare) cannot block it
-    and is not timed against."""
+    and is not timed against. A path that finds no timing even with no other robot has no
+    blockers: the path itself is at fault."""
+    alone = dataclasses.replace(retiming, restarts=0)
+    if retime_robots(path[None], alone)[1]:
+        return []
     reach = retiming.separation + retiming.margin
     reach += np.linalg.norm(np.diff(path, axis=0), axis=-1).max(initial=0.0)
     tree = cKDTree(path)
-    alone = dataclasses.replace(retiming, restarts=0)
     out = []
     for j in candidates:
         spare = reach + np.linalg.norm(np.diff(timed[j], axis=0), axis=-1).max(initial=0.0)
@@ -249,6 +261,28 @@ def _lanes(paths, maze, config) -> list[np.ndarray] | None:
     return lane_alternatives(paths, maze, config.lane_choices, clearance=config.lane_clearance)
 
 
+def with_routes(
+    paths: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    maze: Maze,
+    config: ModelPlannerConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paths [R, H, 2] of robots from starts to goals [R, 2], each that is not wall-safe
+    replaced by its shortest body route (`route_path`) where one exists and the config asks
+    for it; and [R] whether each drives its route."""
+    paths = np.array(paths, dtype=float)
+    routed = np.zeros(len(paths), dtype=bool)
+    if not config.route_fallback or not len(paths):
+        return paths, routed
+    unsafe = ~robot_checks(paths, maze, config.criterion)["wall_safe"]
+    for i in np.flatnonzero(unsafe):
+        route = route_path(maze, starts[i], goals[i], paths.shape[1])
+        if route is not None:
+            paths[i], routed[i] = route, True
+    return paths, routed
+
+
 def stretched(paths: np.ndarray, horizon: int) -> np.ndarray:
     """Paths [N, H, 2] resampled evenly in time to [N, horizon, 2] (the same when H is
     horizon): state k lies at k (H - 1) / (horizon - 1) of the original steps."""
@@ -275,7 +309,10 @@ def plan_with_model(
     starts, goals = np.asarray(starts, float), np.asarray(goals, float)
     limit = config.criterion.time_limit
     horizon = config.timing_horizon or model.horizon
-    paths = stretched(sample_paths(model, starts, goals, maze, config, seed=seed), horizon)
+    paths, routed = with_routes(
+        sample_paths(model, starts, goals, maze, config, seed=seed), starts, goals, maze, config
+    )
+    paths = stretched(paths, horizon)
     timed, unresolved = retime_robots(
         paths, config.retiming, alternatives=_lanes(paths, maze, config)
     )
@@ -295,6 +332,7 @@ def plan_with_model(
         fresh = sample_paths(
             model, starts, goals, maze, config, seed=round_seed, robots=fault, fixed=kept
         )
+        fresh, routed[fault] = with_routes(fresh, starts[fault], goals[fault], maze, config)
         paths[fault] = stretched(fresh, horizon)
         lanes = _lanes(paths[fault], maze, config)
         again, left = retime_robots(
@@ -305,4 +343,10 @@ def plan_with_model(
         rounds += 1
     seconds = time.perf_counter() - begin
     verdict = joint_success(timed, goals, maze, seconds=seconds, criterion=config.criterion)
-    return JointPlan(positions=timed, seconds=seconds, rounds=rounds, verdict=verdict)
+    return JointPlan(
+        positions=timed,
+        seconds=seconds,
+        rounds=rounds,
+        verdict=verdict,
+        routed=tuple(int(r) for r in np.flatnonzero(routed)),
+    )

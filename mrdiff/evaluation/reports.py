@@ -98,9 +98,11 @@ def execution_summary_markdown(summary: pd.DataFrame) -> str:
 
 
 def problem_summary_numbers(summary: pd.DataFrame) -> dict[str, float]:
-    """`problem_summary`'s success, its interval, median seconds and clean car runs per
-    planner."""
-    names = ("success", "success_low", "success_high", "median_seconds", "cars_clean")
+    """`problem_summary`'s success, its interval, median seconds, clean car runs and robots
+    on the maze's shortest route per planner."""
+    names = (
+        "success", "success_low", "success_high", "median_seconds", "cars_clean", "routed_robots"
+    )  # fmt: skip
     return {
         f"{r.planner}.{name}": float(getattr(r, name))
         for r in summary.itertuples()
@@ -112,15 +114,15 @@ def problem_summary_markdown(summary: pd.DataFrame) -> str:
     """Each planner's strict successes on a problem set, failures by reason, time and cars."""
     lines = [
         "| planner | success | 95 % interval | pair | wall | dynamics | goal | time "
-        "| median s to success | cars clean |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| median s to success | cars clean | robots routed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary.itertuples():
         lines.append(
             f"| {r.planner} | {r.success:.0%} of {r.problems} | {r.success_low:.0%}-"
             f"{r.success_high:.0%} | {r.failed_pair} | {r.failed_wall} | {r.failed_dynamics} "
             f"| {r.failed_goal} | {r.failed_time} | {r.median_seconds_to_success:.1f} "
-            f"| {r.cars_clean:.0%} |"
+            f"| {r.cars_clean:.0%} | {r.routed_robots} |"
         )
     return "\n".join(lines)
 
