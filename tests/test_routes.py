@@ -80,3 +80,18 @@ def test_a_path_no_timing_fits_even_alone_has_no_blockers():
     # The same robot parked on a path that fits the horizon alone blocks it.
     short = np.c_[np.linspace(-2, 2, horizon), np.zeros(horizon)]
     assert blockers(short, parked[None], [0], config) == [0]
+
+
+def test_the_planner_without_the_model_times_every_robot_on_its_route():
+    from mrdiff.coordination.per_robot import plan_on_routes
+
+    # Two robots round the wall's top in opposite directions: both on their routes, kept
+    # apart by the timing (and its lanes), each at its goal at the end.
+    starts, goals = np.array([START, GOAL]), np.array([GOAL, START])
+    plan = plan_on_routes(starts, goals, WALL, 176)
+    assert plan.routed == (0, 1) and plan.rounds == 1
+    np.testing.assert_allclose(plan.positions[:, -1], goals, atol=1e-6)
+    assert plan.verdict["success"], plan.verdict
+    # A robot with no route drives the straight line, which fails by a wall.
+    boxed = plan_on_routes(START[None], GOAL[None], BOXED, 176)
+    assert not boxed.verdict["success"] and boxed.verdict["failure"] == "wall"

@@ -15,6 +15,8 @@ ratio of the planners' median seconds over the problems both planned.
 
 `--grid-horizon N` gives the grid planner plans of N states instead of the model's horizon:
 how much time a set's problems need, beside the horizon both planners are held to.
+`--planners routes` plans every robot on its shortest body route, timed and laned as the
+model planner's paths, with no model (`plan_on_routes`): the simplest alternative to it.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import yaml
 
 from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
-from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_with_model
+from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_on_routes, plan_with_model
 from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
@@ -115,7 +117,12 @@ def main() -> None:
         "model planner's)",
     )
     parser.add_argument(
-        "--planners", nargs="+", default=["model", "grid"], choices=["model", "grid"]
+        "--planners",
+        nargs="+",
+        default=["model", "grid"],
+        choices=["model", "grid", "routes"],
+        help="routes: every robot on its shortest route, timed and laned as the model "
+        "planner's paths, no model (the simplest alternative to it)",
     )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
     args = parser.parse_args()
@@ -161,8 +168,12 @@ def main() -> None:
             if "grid" in results:
                 plan = plan_on_grid(starts, goals, maze, grid_horizon, grid_config)
                 results["grid"].append(plan)
+            if "routes" in results:
+                horizon_of_routes = args.timing_horizon or horizon
+                plan = plan_on_routes(starts, goals, maze, horizon_of_routes, model_config)
+                results["routes"].append(plan)
         ratio = None
-        if len(results) == 2:
+        if "model" in results and "grid" in results:
             median = {k: np.median([r.seconds for r in v]) for k, v in results.items()}
             ratio = median["model"] / median["grid"]
         for planner, planned in results.items():

@@ -44,6 +44,7 @@ __all__ = [
     "JointPlan",
     "ModelPlannerConfig",
     "blockers",
+    "plan_on_routes",
     "plan_with_model",
     "robots_at_fault",
     "sample_paths",
@@ -349,4 +350,34 @@ def plan_with_model(
         rounds=rounds,
         verdict=verdict,
         routed=tuple(int(r) for r in np.flatnonzero(routed)),
+    )
+
+
+def plan_on_routes(
+    starts: np.ndarray,
+    goals: np.ndarray,
+    maze: Maze,
+    horizon: int,
+    config: ModelPlannerConfig = ModelPlannerConfig(),
+) -> JointPlan:
+    """The model planner without the model, the simplest alternative to it: every robot on
+    its shortest body route (`route_path`), timed within the car's limits with the same
+    lanes and order as the model planner's paths (one timing: the routes do not change from
+    round to round). A robot with no route drives the straight line, which the criterion
+    then fails by a wall."""
+    begin = time.perf_counter()
+    starts, goals = np.asarray(starts, float), np.asarray(goals, float)
+    paths = np.empty((len(starts), horizon, 2))
+    for i, (start, goal) in enumerate(zip(starts, goals, strict=True)):
+        route = route_path(maze, start, goal, horizon)
+        paths[i] = np.linspace(start, goal, horizon) if route is None else route
+    timed, _ = retime_robots(paths, config.retiming, alternatives=_lanes(paths, maze, config))
+    seconds = time.perf_counter() - begin
+    verdict = joint_success(timed, goals, maze, seconds=seconds, criterion=config.criterion)
+    return JointPlan(
+        positions=timed,
+        seconds=seconds,
+        rounds=1,
+        verdict=verdict,
+        routed=tuple(range(len(starts))),
     )
