@@ -95,3 +95,4 @@ def test_the_planner_without_the_model_times_every_robot_on_its_route():
     # A robot with no route drives the straight line, which fails by a wall.
     boxed = plan_on_routes(START[None], GOAL[None], BOXED, 176)
     assert not boxed.verdict["success"] and boxed.verdict["failure"] == "wall"
+    assert boxed.routed == ()

@@ -5,9 +5,10 @@ and a place term (off the other robots' starts and goals, where they stand still
 paths can be timed in any order); the robots of a draw are sampled as one team with the
 separation term (`separation_scale`), so that a robot that must pass another on a shared route
 gets its own lane. A path that is not wall-safe is drawn again, up to the sampler's
-attempts. The paths are then timed within the car's acceleration limits, longest
-path first, each robot keeping apart from those timed before it (`retime_robots`, kind
-"accel"); with `lane_choices`, a robot whose path finds no timing tries lanes beside it.
+attempts, and then gives way to the maze's shortest body route (`route_fallback`). The
+paths are then timed within the car's acceleration limits, longest path first, each robot
+keeping apart from those timed before it (`retime_robots`, kind "accel"); with
+`lane_choices`, a robot whose path finds no timing tries lanes beside it.
 While the joint plan fails the success criterion, the robots at fault (left without
 a timing, wall-unsafe, or over the limits) get fresh paths from fresh noise and are timed
 against the robots already timed, which stay fixed; every round counts against the time
@@ -368,9 +369,11 @@ def plan_on_routes(
     begin = time.perf_counter()
     starts, goals = np.asarray(starts, float), np.asarray(goals, float)
     paths = np.empty((len(starts), horizon, 2))
+    routed = []
     for i, (start, goal) in enumerate(zip(starts, goals, strict=True)):
         route = route_path(maze, start, goal, horizon)
         paths[i] = np.linspace(start, goal, horizon) if route is None else route
+        routed += [] if route is None else [i]
     timed, _ = retime_robots(paths, config.retiming, alternatives=_lanes(paths, maze, config))
     seconds = time.perf_counter() - begin
     verdict = joint_success(timed, goals, maze, seconds=seconds, criterion=config.criterion)
@@ -379,5 +382,5 @@ def plan_on_routes(
         seconds=seconds,
         rounds=1,
         verdict=verdict,
-        routed=tuple(range(len(starts))),
+        routed=tuple(routed),
     )
