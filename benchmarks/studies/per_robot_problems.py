@@ -28,7 +28,7 @@ from collections import Counter
 import numpy as np
 import yaml
 
-from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored
+from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored_diffusion_model
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_on_routes, plan_with_model
 from mrdiff.evaluation.stats import wilson_interval
@@ -126,14 +126,10 @@ def main() -> None:
     )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
     args = parser.parse_args()
-    import torch
-
-    from mrdiff.diffusion.model import from_checkpoint
-
-    torch.set_num_threads(2)
-    model = from_checkpoint(stored("diffusion_checkpoint")) if "model" in args.planners else None
+    model = stored_diffusion_model() if "model" in args.planners else None
     horizon = model.horizon if model else HORIZON  # the paper profile's without a model
     grid_horizon = args.grid_horizon or horizon
+    routes_horizon = args.timing_horizon or horizon  # the model planner's
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]
     criterion = SuccessCriterion(time_limit=args.time_limit)
@@ -169,8 +165,7 @@ def main() -> None:
                 plan = plan_on_grid(starts, goals, maze, grid_horizon, grid_config)
                 results["grid"].append(plan)
             if "routes" in results:
-                horizon_of_routes = args.timing_horizon or horizon
-                plan = plan_on_routes(starts, goals, maze, horizon_of_routes, model_config)
+                plan = plan_on_routes(starts, goals, maze, routes_horizon, model_config)
                 results["routes"].append(plan)
         ratio = None
         if "model" in results and "grid" in results:

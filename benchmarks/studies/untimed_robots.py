@@ -35,7 +35,7 @@ from collections import Counter
 import numpy as np
 import yaml
 
-from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored
+from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored_diffusion_model
 from mrdiff.coordination.dependency_timing import drive_in_order, speed_caps
 from mrdiff.coordination.per_robot import ModelPlannerConfig, blockers, sample_paths, stretched
 from mrdiff.coordination.retiming import RetimingConfig, arc_lengths, retime_robots
@@ -160,14 +160,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     config = ModelPlannerConfig(separation_scale=args.separation_scale)
-    model = None
-    if not args.alone_only:
-        import torch
-
-        from mrdiff.diffusion.model import from_checkpoint
-
-        torch.set_num_threads(2)
-        model = from_checkpoint(stored("diffusion_checkpoint"))
+    model = None if args.alone_only else stored_diffusion_model()
     horizon = model.horizon if model is not None else HORIZON
     maze = load_maze("paper")
     split = yaml.safe_load(PROBLEMS.read_text())[args.split]

@@ -95,6 +95,7 @@ def judge_plans(
                 "n_robots": n,
                 "seconds": seconds,
                 "rounds": int(group.rounds.iloc[0]),
+                # A plan table stored before the routes has no such column, and no routes.
                 "routed_robots": int(group.routed_robots.iloc[0])
                 if "routed_robots" in group
                 else 0,
@@ -137,7 +138,7 @@ def problem_summary(verdicts: pd.DataFrame) -> pd.DataFrame:
                 if len(wins)
                 else float("nan"),
                 "median_seconds": float(group.seconds.median()),
-                "routed_robots": int(group.routed_robots.sum()) if "routed_robots" in group else 0,
+                "routed_robots": int(group.routed_robots.sum()),
             }
         )
         if "clean" in group:

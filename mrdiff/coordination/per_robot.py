@@ -32,7 +32,7 @@ from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_ro
 from mrdiff.coordination.routes import route_path
 from mrdiff.diffusion.model import TrajectoryDiffusion
 from mrdiff.evaluation.success import SuccessCriterion, joint_success, robot_checks
-from mrdiff.evaluation.validity import plan_validity
+from mrdiff.evaluation.validity import plan_validity, swept_clearance
 from mrdiff.guidance.clearance import ClearanceTerm
 from mrdiff.guidance.conflict import ConflictTerm
 from mrdiff.guidance.guide import Guide
@@ -277,7 +277,7 @@ def with_routes(
     routed = np.zeros(len(paths), dtype=bool)
     if not config.route_fallback or not len(paths):
         return paths, routed
-    unsafe = ~robot_checks(paths, maze, config.criterion)["wall_safe"]
+    unsafe = swept_clearance(maze, paths) < config.criterion.radius  # the criterion's wall check
     for i in np.flatnonzero(unsafe):
         route = route_path(maze, starts[i], goals[i], paths.shape[1])
         if route is not None:
@@ -372,8 +372,11 @@ def plan_on_routes(
     routed = []
     for i, (start, goal) in enumerate(zip(starts, goals, strict=True)):
         route = route_path(maze, start, goal, horizon)
-        paths[i] = np.linspace(start, goal, horizon) if route is None else route
-        routed += [] if route is None else [i]
+        if route is None:
+            paths[i] = np.linspace(start, goal, horizon)
+        else:
+            paths[i] = route
+            routed.append(i)
     timed, _ = retime_robots(paths, config.retiming, alternatives=_lanes(paths, maze, config))
     seconds = time.perf_counter() - begin
     verdict = joint_success(timed, goals, maze, seconds=seconds, criterion=config.criterion)
