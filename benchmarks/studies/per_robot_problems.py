@@ -17,32 +17,66 @@ ratio of the planners' median seconds over the problems both planned.
 how much time a set's problems need, beside the horizon both planners are held to.
 `--planners routes` plans every robot on its shortest body route, timed and laned as the
 model planner's paths, with no model (`plan_on_routes`): the simplest alternative to it.
+`--cars` also drives every plan on the cars (`mrdiff.evaluation.execution.joint_runs`) and
+prints the clean runs (no contact, every car at rest at its goal 3 s on) beside the successes;
+`--cars 0.3 0` drives the same plans once for each distance the cars start facing along their
+plan (`FollowerConfig.start_heading_distance`), a paired comparison of the start heading.
+`--separation` sets the distance the model planner's and the routes' timing keeps between
+robots.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections import Counter
 
 import numpy as np
+import pandas as pd
 import yaml
 
 from benchmarks.common import HORIZON, ROOT, argument_parser, cpu_name, stored_diffusion_model
+from mrdiff.coordination.compare import car_plan_table, plan_rows
 from mrdiff.coordination.grid_planner import GridPlannerConfig, plan_on_grid
 from mrdiff.coordination.per_robot import ModelPlannerConfig, plan_on_routes, plan_with_model
+from mrdiff.evaluation.execution import ExecutionConfig, joint_runs
 from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.evaluation.success import SuccessCriterion
 from mrdiff.maze import load_maze
 from mrdiff.scenarios.problem_sets import problem_set, split_sets
+from mrdiff.sim.follow import FollowerConfig
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
 
 
-def summary(name: str, planner: str, results: list) -> dict:
-    """One printed row: successes, interval, failures by reason, median seconds to success."""
+def clean_runs(problems: list, results: dict, start_heading: float) -> dict:
+    """Per planner: whether each problem's plan, driven by the cars facing their plan's
+    point `start_heading` m on, ran clean (a problem without a plan did not)."""
+    rows = [
+        plan_rows(problem.name, planner, result, problem.goals())
+        for planner, planned in results.items()
+        for problem, result in zip(problems, planned, strict=True)
+    ]
+    follower = FollowerConfig(start_heading_distance=start_heading)
+    execution = dataclasses.replace(ExecutionConfig(), follower=follower)
+    table = car_plan_table(pd.concat(rows, ignore_index=True), "paper")
+    runs = joint_runs(table, execution) if len(table) else table.assign(clean=False)
+    clean = {(r.scenario, r.method): bool(r.clean) for r in runs.itertuples()}
+    return {
+        planner: [clean.get((problem.name, planner), False) for problem in problems]
+        for planner in results
+    }
+
+
+def summary(name: str, planner: str, results: list, clean: dict | None = None) -> dict:
+    """One printed row: successes, interval, failures by reason, median seconds to success,
+    and given clean ({start heading: per problem}), the clean car runs."""
     wins = [r for r in results if r.verdict["success"]]
     low, high = wilson_interval(len(wins), len(results))
+    clean = clean or {}
+    cars = {f"clean_runs_{h}": f"{sum(c)}/{len(c)}" for h, c in clean.items()}
+    cars |= {f"clean_{h}": c for h, c in clean.items()}
     return {
         "set": name,
         "planner": planner,
@@ -55,6 +89,7 @@ def summary(name: str, planner: str, results: list) -> dict:
         "median_seconds": round(float(np.median([r.seconds for r in results])), 2),
         "successes": [bool(r.verdict["success"]) for r in results],
         "routed_robots": [len(r.routed) for r in results],
+        **cars,
     }
 
 
@@ -124,6 +159,20 @@ def main() -> None:
         help="routes: every robot on its shortest route, timed and laned as the model "
         "planner's paths, no model (the simplest alternative to it)",
     )
+    parser.add_argument(
+        "--separation",
+        type=float,
+        default=ModelPlannerConfig().retiming.separation,
+        help="the distance (m) the model planner's and the routes' timing keeps between robots",
+    )
+    parser.add_argument(
+        "--cars",
+        type=float,
+        nargs="*",
+        metavar="START_HEADING",
+        help="drive every plan on the cars and print the clean runs, once for each distance "
+        "(m) the cars start facing along their plan (the flag alone: the follower's default)",
+    )
     parser.add_argument("--out", help="write the rows as JSON lines to this file")
     args = parser.parse_args()
     model = stored_diffusion_model() if "model" in args.planners else None
@@ -142,8 +191,10 @@ def main() -> None:
         lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
         route_fallback=not args.no_route_fallback,
+        retiming=dataclasses.replace(ModelPlannerConfig().retiming, separation=args.separation),
     )
     grid_config = GridPlannerConfig(criterion=criterion)
+    headings = args.cars or [FollowerConfig().start_heading_distance]
     print(
         f"{cpu_name()}; split {args.split} (seed {split['seed']}); plans of "
         f"{args.timing_horizon or horizon} states (model planner), {grid_horizon} (grid)",
@@ -171,8 +222,14 @@ def main() -> None:
         if "model" in results and "grid" in results:
             median = {k: np.median([r.seconds for r in v]) for k, v in results.items()}
             ratio = median["model"] / median["grid"]
+        clean = {
+            heading: clean_runs(problems, results, heading)
+            for heading in (headings if args.cars is not None else [])
+        }
         for planner, planned in results.items():
-            row = {**summary(config.name, planner, planned), "model_over_grid_time": ratio}
+            mine = {heading: runs[planner] for heading, runs in clean.items()}
+            row = summary(config.name, planner, planned, mine)
+            row["model_over_grid_time"] = ratio
             rows.append(row)
             print(json.dumps(row), flush=True)
         print(f"  ({time.perf_counter() - begin:.0f} s for the set)", flush=True)

@@ -15,7 +15,14 @@ from mrdiff.evaluation.stats import wilson_interval
 from mrdiff.evaluation.success import FAILURE_REASONS, SuccessCriterion, joint_success
 from mrdiff.maze import Maze
 
-__all__ = ["PLANNERS", "plan_side_by_side", "judge_plans", "problem_summary", "car_plan_table"]
+__all__ = [
+    "PLANNERS",
+    "plan_side_by_side",
+    "plan_rows",
+    "judge_plans",
+    "problem_summary",
+    "car_plan_table",
+]
 
 PLANNERS = ("model", "grid")
 
@@ -48,28 +55,32 @@ def plan_side_by_side(
             "grid": plan_on_grid(starts, goals, maze, horizon, grid_config),
         }
         for planner, result in results.items():
-            positions = result.positions
-            if positions is None:
-                positions = np.full((problem.n_robots, 1, 2), np.nan)
-            n, steps, _ = positions.shape
-            rows.append(
-                pd.DataFrame(
-                    {
-                        "problem": problem.name,
-                        "planner": planner,
-                        "agent": np.repeat(np.arange(n), steps).astype(np.int16),
-                        "t": np.tile(np.arange(steps), n).astype(np.int16),
-                        "x": positions[..., 0].ravel(),
-                        "y": positions[..., 1].ravel(),
-                        "goal_x": np.repeat(goals[:, 0], steps),
-                        "goal_y": np.repeat(goals[:, 1], steps),
-                        "seconds": result.seconds,
-                        "rounds": result.rounds,
-                        "routed_robots": len(result.routed),
-                    }
-                )
-            )
+            rows.append(plan_rows(problem.name, planner, result, goals))
     return pd.concat(rows, ignore_index=True)
+
+
+def plan_rows(problem: str, planner: str, result: JointPlan, goals: np.ndarray) -> pd.DataFrame:
+    """One planner's joint plan of one problem as `plan_side_by_side`'s rows (a plan that
+    was not found: one row per robot at t = 0 with x, y NaN)."""
+    positions = result.positions
+    if positions is None:
+        positions = np.full((len(goals), 1, 2), np.nan)
+    n, steps, _ = positions.shape
+    return pd.DataFrame(
+        {
+            "problem": problem,
+            "planner": planner,
+            "agent": np.repeat(np.arange(n), steps).astype(np.int16),
+            "t": np.tile(np.arange(steps), n).astype(np.int16),
+            "x": positions[..., 0].ravel(),
+            "y": positions[..., 1].ravel(),
+            "goal_x": np.repeat(goals[:, 0], steps),
+            "goal_y": np.repeat(goals[:, 1], steps),
+            "seconds": result.seconds,
+            "rounds": result.rounds,
+            "routed_robots": len(result.routed),
+        }
+    )
 
 
 def judge_plans(
