@@ -121,6 +121,12 @@ def main() -> None:
         help="the distance (m) the separation term pushes below",
     )
     parser.add_argument(
+        "--path-smoothing",
+        type=float,
+        default=ModelPlannerConfig.path_smoothing,
+        help="the window (m) of the moving average over each sampled path (0: off)",
+    )
+    parser.add_argument(
         "--lane-offset",
         type=float,
         default=ModelPlannerConfig.lane_offset,
@@ -188,6 +194,7 @@ def main() -> None:
         separation_scale=args.separation_scale,
         separation_margin=args.separation_margin,
         lane_offset=args.lane_offset,
+        path_smoothing=args.path_smoothing,
         lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
         route_fallback=not args.no_route_fallback,

@@ -4,7 +4,8 @@ Each robot's path is sampled with the wall-safe sampler's wall cost (`mrdiff.gui
 and a place term (off the other robots' starts and goals, where they stand still, so that the
 paths can be timed in any order); the robots of a draw are sampled as one team with the
 separation term (`separation_scale`), so that a robot that must pass another on a shared route
-gets its own lane. A path that is not wall-safe is drawn again, up to the sampler's
+gets its own lane. Each path is smoothed where the walls leave room, so the car can drive its
+turns (`path_smoothing`). A path that is not wall-safe is drawn again, up to the sampler's
 attempts, and then gives way to the maze's shortest body route (`route_fallback`). The
 paths are then timed within the car's acceleration limits, longest path first, each robot
 keeping apart from those timed before it (`retime_robots`, kind "accel"); with
@@ -27,6 +28,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from mrdiff.bounds import Count, Ge, Le, NonNegative, NonNegativeInt, Positive
+from mrdiff.coordination.drivable import smooth_paths
 from mrdiff.coordination.lanes import lane_alternatives
 from mrdiff.coordination.retiming import RetimingConfig, points_along, retime_robots
 from mrdiff.coordination.routes import route_path
@@ -90,6 +92,10 @@ class ModelPlannerConfig:
     docs/decisions.md says why 0.003)."""
     separation_margin: Positive = 0.8
     """Distance the separation term pushes below (m)."""
+    path_smoothing: NonNegative = 1.0
+    """Window (m of arc length) of the moving average each sampled path gets where it keeps
+    `lane_clearance` from the walls, so the car can drive its turns
+    (`mrdiff.coordination.drivable`; 0: off)."""
     lane_offset: NonNegative = 0.0
     """Shift of each sampled path to the right of its direction of travel, so that opposing
     streams pass on separate lanes (m; `mrdiff.coordination.lanes`; 0: off)."""
@@ -134,6 +140,7 @@ class ModelPlannerConfig:
             "place_scale",
             "conflict_scale",
             "separation_scale",
+            "path_smoothing",
             "lane_offset",
             "lane_clearance",
         ):
@@ -237,6 +244,7 @@ def sample_paths(
             guide=Guide(model, guidance, terms, n_robots=len(chosen) if together else 1),
             steps=steps,
         ).numpy()[..., :2]
+        fresh = smooth_paths(fresh, maze, config.path_smoothing, clearance=config.lane_clearance)
         safe = plan_validity(fresh, starts[chosen], goals[chosen], maze)["wall_safe"]
         if config.lane_offset > 0:
             fresh, safe = _in_lanes(fresh, safe, maze, config)
