@@ -43,10 +43,10 @@ class FollowerConfig:
     """Wheel speed added per metre the car is behind the plan's timing (1/s)."""
     window: Annotated[int, Ge(2)] = 40
     """Plan states searched ahead of the current one for the nearest and look-ahead points."""
-    start_heading_distance: NonNegative = 0.0
+    start_heading_distance: NonNegative = 0.3
     """The car starts facing the first plan state at least this far (m) from its start; 0:
     the direction of the plan's first move, which a sampled plan's first millimetres can
-    point away from its route (docs/decisions.md, "Wall-safe single-robot plans")."""
+    point away from its route (docs/decisions.md, "Paths the cars can drive")."""
 
     def __post_init__(self) -> None:
         if self.start_heading_distance < 0:
