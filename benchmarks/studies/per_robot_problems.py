@@ -127,6 +127,13 @@ def main() -> None:
         help="the window (m) of the moving average over each sampled path (0: off)",
     )
     parser.add_argument(
+        "--wall-margin",
+        type=float,
+        default=ModelPlannerConfig.wall_margin,
+        help="the model planner's room beyond the body radius (m) a path keeps from the walls "
+        "before it drives its route instead (0: only a path that is not wall-safe)",
+    )
+    parser.add_argument(
         "--lane-offset",
         type=float,
         default=ModelPlannerConfig.lane_offset,
@@ -195,6 +202,7 @@ def main() -> None:
         separation_margin=args.separation_margin,
         lane_offset=args.lane_offset,
         path_smoothing=args.path_smoothing,
+        wall_margin=args.wall_margin,
         lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
         route_fallback=not args.no_route_fallback,

@@ -122,6 +122,10 @@ class ModelPlannerConfig:
     the maze's shortest body route instead (`mrdiff.coordination.routes`): the model's draws
     for one trip hardly differ, so sampling it again gives the same wall (docs/decisions.md,
     "Routes where the model's path meets a wall")."""
+    wall_margin: NonNegative = 0.05
+    """Room for the car's tracking beyond the criterion's body radius (m): with
+    `route_fallback`, a sampled path nearer a wall than radius + margin drives its route
+    where the route keeps the margin (docs/decisions.md, "Paths the cars can drive")."""
     timing_horizon: Count | None = None
     """States of the joint plan: each sampled path is stretched evenly to this many before it
     is timed, so a timing may take longer than the model's horizon (waits included); None:
@@ -141,6 +145,7 @@ class ModelPlannerConfig:
             "conflict_scale",
             "separation_scale",
             "path_smoothing",
+            "wall_margin",
             "lane_offset",
             "lane_clearance",
         ):
@@ -278,16 +283,21 @@ def with_routes(
     maze: Maze,
     config: ModelPlannerConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The paths [R, H, 2] of robots from starts to goals [R, 2], each that is not wall-safe
-    replaced by its shortest body route (`route_path`) where one exists and the config asks
-    for it; and [R] whether each drives its route."""
+    """The paths [R, H, 2] of robots from starts to goals [R, 2], where the config asks for
+    it each replaced by its shortest body route (`route_path`): a path that is not wall-safe
+    by a route that is, one that is wall-safe but nearer the walls than the radius plus
+    `wall_margin` by a route that keeps the margin; and [R] whether each drives its route."""
     paths = np.array(paths, dtype=float)
     routed = np.zeros(len(paths), dtype=bool)
     if not config.route_fallback or not len(paths):
         return paths, routed
-    unsafe = swept_clearance(maze, paths) < config.criterion.radius  # the criterion's wall check
-    for i in np.flatnonzero(unsafe):
-        route = route_path(maze, starts[i], goals[i], paths.shape[1])
+    radius = config.criterion.radius  # the criterion's wall check
+    roomy = radius + config.wall_margin
+    clearance = swept_clearance(maze, paths)
+    for i in np.flatnonzero(clearance < roomy):
+        route = route_path(maze, starts[i], goals[i], paths.shape[1], radius=roomy)
+        if route is None and clearance[i] < radius:
+            route = route_path(maze, starts[i], goals[i], paths.shape[1], radius=radius)
         if route is not None:
             paths[i], routed[i] = route, True
     return paths, routed
