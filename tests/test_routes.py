@@ -69,6 +69,34 @@ def test_a_path_through_the_wall_is_replaced_by_the_route_and_a_safe_one_is_kept
     assert not routed.any()
 
 
+def test_a_path_that_grazes_the_wall_drives_the_route_that_keeps_the_margin():
+    # Round the wall's top 0.27 m off every face: wall-safe (0.254) but within the 0.05 m
+    # margin, where the route (0.45 m cells, smoothed) keeps more.
+    up = np.c_[np.linspace(-3.0, -0.77, 20), np.linspace(0.0, 5.27, 20)]
+    over = np.c_[np.linspace(-0.77, 0.77, 10), np.full(10, 5.27)]
+    down = np.c_[np.linspace(0.77, 3.0, 20), np.linspace(5.27, 0.0, 20)]
+    grazing = np.concatenate([up, over[1:], down[1:]])
+    clearance = swept_clearance(WALL, grazing[None])[0]
+    assert ROBOT_RADIUS <= clearance < ROBOT_RADIUS + 0.05
+    route = route_path(WALL, START, GOAL, len(grazing))
+    assert swept_clearance(WALL, route[None])[0] >= ROBOT_RADIUS + 0.05
+    config = ModelPlannerConfig()
+    assert config.wall_margin == 0.05
+    paths, routed = with_routes(grazing[None], START[None], GOAL[None], WALL, config)
+    assert routed.tolist() == [True]
+    np.testing.assert_array_equal(paths[0], route)
+    # No margin: a wall-safe path is kept as sampled.
+    none = dataclasses.replace(config, wall_margin=0.0)
+    kept, routed = with_routes(grazing[None], START[None], GOAL[None], WALL, none)
+    np.testing.assert_array_equal(kept[0], grazing)
+    assert not routed.any()
+    # A margin no route keeps leaves the wall-safe path as it is.
+    wide = dataclasses.replace(config, wall_margin=2.0)
+    kept, routed = with_routes(grazing[None], START[None], GOAL[None], WALL, wide)
+    np.testing.assert_array_equal(kept[0], grazing)
+    assert not routed.any()
+
+
 def test_a_path_no_timing_fits_even_alone_has_no_blockers():
     # 40 m in 30 states of 0.14 s asks 9.5 m/s of a car that tops at 2.9: no timing alone,
     # so the robot parked on it is not what blocks it.
