@@ -6,7 +6,8 @@ paths can be timed in any order); the robots of a draw are sampled as one team w
 separation term (`separation_scale`), so that a robot that must pass another on a shared route
 gets its own lane. Each path is smoothed where the walls leave room, so the car can drive its
 turns (`path_smoothing`). A path that is not wall-safe is drawn again, up to the sampler's
-attempts, and then gives way to the maze's shortest body route (`route_fallback`). The
+attempts, and then gives way to the maze's shortest body route (`route_fallback`), as does a
+path within `wall_margin` of the body's limit where the route keeps the margin. The
 paths are then timed within the car's acceleration limits, longest path first, each robot
 keeping apart from those timed before it (`retime_robots`, kind "accel"); with
 `lane_choices`, a robot whose path finds no timing tries lanes beside it.
