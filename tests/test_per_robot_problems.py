@@ -2,6 +2,7 @@
 verdict per problem, a missing plan never clean."""
 
 import numpy as np
+from corridor_plans import corridor_paths
 
 from benchmarks.studies.per_robot_problems import clean_runs, summary
 from mrdiff.coordination.per_robot import JointPlan
@@ -15,14 +16,7 @@ def _plan(*paths) -> JointPlan:
 
 
 def test_clean_runs_judge_each_problems_cars_and_fail_a_missing_plan():
-    # Two cars down the paper maze's bottom outer corridor (y in [-15, -11.5]): on two lanes
-    # 1.5 m apart they run clean; on one lane, head-on, they collide.
-    horizon = 120
-    fraction = np.clip((np.arange(horizon) - 5) / 100, 0, 1)
-    ease = fraction * fraction * (3 - 2 * fraction)
-    lane = np.c_[-10 + 6 * ease, np.full(horizon, -13.7)]
-    other = np.c_[-10 + 6 * ease, np.full(horizon, -12.2)]
-    head_on = np.c_[-4 - 6 * ease, np.full(horizon, -13.7)]
+    lane, other, head_on = corridor_paths()  # two lanes run clean, head-on collides
 
     def problem(name, a, b):
         robots = ((tuple(a[0]), tuple(a[-1])), (tuple(b[0]), tuple(b[-1])))

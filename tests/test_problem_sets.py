@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import torch
 import yaml
+from corridor_plans import corridor_paths
 
 from mrdiff.coordination.compare import car_plan_table, plan_side_by_side
 from mrdiff.coordination.dependency_timing import drive_in_order, speed_caps, visit_dependencies
@@ -268,14 +269,8 @@ def test_a_blocker_is_the_robot_whose_plan_alone_leaves_a_path_no_timing():
 
 
 def test_joint_runs_drive_every_plan_and_judge_the_whole_run():
-    # Two cars down the paper maze's bottom outer corridor (y in [-15, -11.5]): on two lanes
-    # 1.5 m apart they run clean; on one lane, head-on, they collide.
-    horizon = 120
-    fraction = np.clip((np.arange(horizon) - 5) / 100, 0, 1)
-    ease = fraction * fraction * (3 - 2 * fraction)
-    lane = np.c_[-10 + 6 * ease, np.full(horizon, -13.7)]
-    other = np.c_[-10 + 6 * ease, np.full(horizon, -12.2)]
-    head_on = np.c_[-4 - 6 * ease, np.full(horizon, -13.7)]
+    lane, other, head_on = corridor_paths()  # two lanes run clean, head-on collides
+    horizon = len(lane)
 
     def table(problem, a, b):
         rows = []

@@ -48,6 +48,16 @@ from mrdiff.scenarios.problem_sets import problem_set, split_sets
 from mrdiff.sim.follow import FollowerConfig
 
 PROBLEMS = ROOT / "configs" / "problems.yaml"
+# The model planner's fields (m or weights) that a flag of the same name sets.
+MODEL_FLAGS = {
+    "separation_scale": "the model planner's separation weight between the robots of a draw, "
+    "sampled as one team (0: each path alone)",
+    "separation_margin": "the distance (m) the separation term pushes below",
+    "path_smoothing": "the window (m) of the moving average over each sampled path (0: off)",
+    "wall_margin": "the model planner's room beyond the body radius (m) a path keeps from the "
+    "walls before it drives its route instead (0: only a path that is not wall-safe)",
+    "lane_offset": "the model planner's keep-right shift of each path (m; 0: off)",
+}
 
 
 def clean_runs(problems: list, results: dict, start_heading: float) -> dict:
@@ -107,38 +117,9 @@ def main() -> None:
         default=ModelPlannerConfig.sampling_steps,
         help="the model planner's DDPM steps (0: all of the model's)",
     )
-    parser.add_argument(
-        "--separation-scale",
-        type=float,
-        default=ModelPlannerConfig.separation_scale,
-        help="the model planner's separation weight between the robots of a draw, sampled as "
-        "one team (0: each path alone)",
-    )
-    parser.add_argument(
-        "--separation-margin",
-        type=float,
-        default=ModelPlannerConfig.separation_margin,
-        help="the distance (m) the separation term pushes below",
-    )
-    parser.add_argument(
-        "--path-smoothing",
-        type=float,
-        default=ModelPlannerConfig.path_smoothing,
-        help="the window (m) of the moving average over each sampled path (0: off)",
-    )
-    parser.add_argument(
-        "--wall-margin",
-        type=float,
-        default=ModelPlannerConfig.wall_margin,
-        help="the model planner's room beyond the body radius (m) a path keeps from the walls "
-        "before it drives its route instead (0: only a path that is not wall-safe)",
-    )
-    parser.add_argument(
-        "--lane-offset",
-        type=float,
-        default=ModelPlannerConfig.lane_offset,
-        help="the model planner's keep-right shift of each path (m; 0: off)",
-    )
+    for name, text in MODEL_FLAGS.items():
+        flag = "--" + name.replace("_", "-")
+        parser.add_argument(flag, type=float, default=getattr(ModelPlannerConfig, name), help=text)
     parser.add_argument(
         "--lane-choices",
         type=float,
@@ -198,11 +179,7 @@ def main() -> None:
     model_config = ModelPlannerConfig(
         criterion=criterion,
         sampling_steps=args.sampling_steps or None,
-        separation_scale=args.separation_scale,
-        separation_margin=args.separation_margin,
-        lane_offset=args.lane_offset,
-        path_smoothing=args.path_smoothing,
-        wall_margin=args.wall_margin,
+        **{name: getattr(args, name) for name in MODEL_FLAGS},
         lane_choices=tuple(args.lane_choices),
         timing_horizon=args.timing_horizon,
         route_fallback=not args.no_route_fallback,

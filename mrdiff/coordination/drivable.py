@@ -68,7 +68,8 @@ def smooth_path(
         # Ramps in and out over the window, so the blend bends the path no sharper itself.
         blend = uniform_filter1d(minimum_filter1d(blend, width), width)
     smoothed = raw + blend[:, None] * (average - raw)
-    out = points_along(smoothed, arc_lengths(smoothed), arc / length * arc_lengths(smoothed)[-1])
+    along = arc_lengths(smoothed)
+    out = points_along(smoothed, along, arc / length * along[-1])
     out[0], out[-1] = path[0], path[-1]
     if swept_clearance(maze, out[None])[0] < min(radius, swept_clearance(maze, path[None])[0]):
         return path.copy()
